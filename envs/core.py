@@ -1,0 +1,225 @@
+"""The environment interface shared by every env family (DESIGN.md section 3).
+
+An environment is an immutable object holding static parameters; its functions are pure and
+jittable. Every per-agent quantity has a leading agent axis ``[N, ...]``.
+
+* ``reset(key) -> (obs [N, obs_dim], state)``
+* ``step(key, state, actions) -> (obs, state, reward, done, info)`` where ``reward`` is the
+  shared team reward (a scalar), ``done = terminated | truncated`` and ``info`` always holds
+  ``terminated`` (a true end: bootstrap with 0), ``truncated`` (the time limit: bootstrap from
+  the next state) and ``agent_rewards [N]``.
+* ``global_state(state) -> [state_dim]`` and ``avail_actions(state) -> [N, n_actions] bool``.
+
+Subclasses write ``reset_env`` / ``step_env`` (template method); :class:`Env` owns the action
+checks, the time limit and the flags, and :class:`AutoReset` owns auto-reset.
+
+Agents with different observation or action sizes share one array: each row is zero-padded to
+the largest size (``obs_dim``, ``n_actions`` or ``action_dim``), padded action entries are
+ignored, padded discrete actions are unavailable, and ``agent_observation_spaces`` /
+``agent_action_spaces`` record each agent's true size.
+
+Out-of-range actions inside jit (the one rule, for every env): a discrete action outside
+``[0, n_i)`` for agent ``i`` is clipped into that range; a continuous action is clipped to its
+space's bounds by the env that consumes it. Shapes and dtypes are checked when traced, so a wrong
+shape or dtype is a ``ValueError``/``TypeError`` at the call, never silent broadcasting.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+Array = jax.Array
+Info = dict[str, Array]
+
+
+@dataclass(frozen=True)
+class Discrete:
+    """``n`` actions, ``0 .. n-1``."""
+
+    n: int
+    dtype: Any = jnp.int32
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return ()
+
+
+@dataclass(frozen=True)
+class Box:
+    """A box ``[low, high]^shape``."""
+
+    low: float
+    high: float
+    shape: tuple[int, ...]
+    dtype: Any = jnp.float32
+
+
+Space = Discrete | Box
+
+
+class Env(abc.ABC):
+    """Base of every environment: subclasses implement the ``*_env`` methods and the spaces.
+
+    Subclass contract:
+      * ``num_agents``, ``max_steps`` (episode limit), ``agent_observation_spaces`` and
+        ``agent_action_spaces`` (tuples with one space per agent), ``state_dim``;
+      * state objects carry an integer ``time`` field: the number of steps taken;
+      * ``reset_env(key) -> (obs, state)``;
+      * ``step_env(key, state, actions) -> (obs, state, reward, terminated, info)`` with
+        ``info["agent_rewards"]``; ``state.time`` is advanced by the subclass;
+      * ``global_state(state)`` and ``avail_actions(state)``.
+    """
+
+    num_agents: int
+    max_steps: int
+
+    # ----- spaces -------------------------------------------------------------------------
+    @property
+    @abc.abstractmethod
+    def agent_observation_spaces(self) -> tuple[Box, ...]: ...
+
+    @property
+    @abc.abstractmethod
+    def agent_action_spaces(self) -> tuple[Space, ...]: ...
+
+    @property
+    @abc.abstractmethod
+    def state_dim(self) -> int: ...
+
+    @property
+    def obs_dim(self) -> int:
+        """Width of the padded observation rows."""
+        return max(s.shape[0] for s in self.agent_observation_spaces)
+
+    @property
+    def discrete(self) -> bool:
+        return isinstance(self.agent_action_spaces[0], Discrete)
+
+    @property
+    def n_actions(self) -> int:
+        """Width of the padded discrete action set (``avail_actions``' last axis)."""
+        if not self.discrete:
+            raise AttributeError(f"{type(self).__name__} has continuous actions: use action_dim")
+        return max(s.n for s in self.agent_action_spaces)
+
+    @property
+    def action_dim(self) -> int:
+        """Width of the padded continuous action rows."""
+        if self.discrete:
+            raise AttributeError(f"{type(self).__name__} has discrete actions: use n_actions")
+        return max(s.shape[0] for s in self.agent_action_spaces)
+
+    @property
+    def action_sizes(self) -> np.ndarray:
+        """Each agent's true action count (discrete) or action width (continuous): ``[N]``."""
+        return np.array(
+            [s.n if isinstance(s, Discrete) else s.shape[0] for s in self.agent_action_spaces],
+            dtype=np.int32,
+        )
+
+    # ----- the pure functions -------------------------------------------------------------
+    def reset(self, key: Array) -> tuple[Array, Any]:
+        """``-> (obs [N, obs_dim], state)``."""
+        return self.reset_env(key)
+
+    def step(self, key: Array, state: Any, actions: Array) -> tuple[Array, Any, Array, Array, Info]:
+        """One step: ``-> (obs, state, reward, done, info)``; flags as in the module doc."""
+        actions = self.check_actions(actions)
+        obs, next_state, reward, terminated, info = self.step_env(key, state, actions)
+        terminated = jnp.asarray(terminated, jnp.bool_)
+        truncated = (next_state.time >= self.max_steps) & ~terminated
+        done = terminated | truncated
+        info = {**info, "terminated": terminated, "truncated": truncated}
+        return obs, next_state, jnp.asarray(reward, jnp.float32), done, info
+
+    def check_actions(self, actions: Array) -> Array:
+        """Check shape and dtype (at trace time) and apply the out-of-range rule."""
+        actions = jnp.asarray(actions)
+        n = self.num_agents
+        if self.discrete:
+            if actions.shape != (n,):
+                raise ValueError(
+                    f"{type(self).__name__}: discrete actions must have shape ({n},), "
+                    f"got {actions.shape}"
+                )
+            if not jnp.issubdtype(actions.dtype, jnp.integer):
+                raise TypeError(
+                    f"{type(self).__name__}: discrete actions must be integers, got {actions.dtype}"
+                )
+            return jnp.clip(actions.astype(jnp.int32), 0, jnp.asarray(self.action_sizes) - 1)
+        if actions.shape != (n, self.action_dim):
+            raise ValueError(
+                f"{type(self).__name__}: continuous actions must have shape "
+                f"({n}, {self.action_dim}), got {actions.shape}"
+            )
+        if not jnp.issubdtype(actions.dtype, jnp.floating):
+            raise TypeError(
+                f"{type(self).__name__}: continuous actions must be floats, got {actions.dtype}"
+            )
+        return actions
+
+    @abc.abstractmethod
+    def reset_env(self, key: Array) -> tuple[Array, Any]: ...
+
+    @abc.abstractmethod
+    def step_env(
+        self, key: Array, state: Any, actions: Array
+    ) -> tuple[Array, Any, Array, Array, Info]: ...
+
+    @abc.abstractmethod
+    def global_state(self, state: Any) -> Array: ...
+
+    def avail_actions(self, state: Any) -> Array:
+        """``[N, n_actions] bool``: by default every agent's true actions, padding masked."""
+        del state
+        return jnp.arange(self.n_actions)[None, :] < jnp.asarray(self.action_sizes)[:, None]
+
+    def sample_actions(self, key: Array, state: Any) -> Array:
+        """Uniformly random valid actions (a random policy), ``[N]`` or ``[N, action_dim]``."""
+        if self.discrete:
+            logits = jnp.where(self.avail_actions(state), 0.0, -jnp.inf)
+            return jax.random.categorical(key, logits, axis=-1).astype(jnp.int32)
+        lows = jnp.array([s.low for s in self.agent_action_spaces], jnp.float32)[:, None]
+        highs = jnp.array([s.high for s in self.agent_action_spaces], jnp.float32)[:, None]
+        u = jax.random.uniform(key, (self.num_agents, self.action_dim))
+        valid = jnp.arange(self.action_dim)[None, :] < jnp.asarray(self.action_sizes)[:, None]
+        return jnp.where(valid, lows + (highs - lows) * u, 0.0)
+
+
+class AutoReset:
+    """Wraps an env so that ``step`` resets finished episodes.
+
+    When ``done``, the returned observation and state are those of a fresh episode, and
+    ``info["final_obs"]``, ``info["final_global_state"]`` and ``info["final_avail_actions"]``
+    hold the true last observation, global state and action mask of the finished one (on
+    steps that are not done they equal the returned ones). Everything else is delegated.
+    """
+
+    def __init__(self, env: Env):
+        self.env = env
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.env, name)
+
+    def reset(self, key: Array) -> tuple[Array, Any]:
+        return self.env.reset(key)
+
+    def step(self, key: Array, state: Any, actions: Array) -> tuple[Array, Any, Array, Array, Info]:
+        key_step, key_reset = jax.random.split(key)
+        obs, next_state, reward, done, info = self.env.step(key_step, state, actions)
+        reset_obs, reset_state = self.env.reset(key_reset)
+        info = {
+            **info,
+            "final_obs": obs,
+            "final_global_state": self.env.global_state(next_state),
+            "final_avail_actions": self.env.avail_actions(next_state),
+        }
+        state_out = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, next_state)
+        obs_out = jnp.where(done, reset_obs, obs)
+        return obs_out, state_out, reward, done, info
