@@ -1,0 +1,42 @@
+"""Pieces every learner uses on a replayed batch: inputs, masked means, optimisers."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from ignt_jax.buffer import Episode
+from ignt_jax.config import Config
+from ignt_jax.networks import agent_inputs
+
+Array = jax.Array
+
+
+def episode_inputs(ep: Episode) -> Array:
+    """Agent inputs for every step of time-major episodes: ``[T+1, B, N, O + A + N]``.
+
+    Step ``t`` sees ``obs[t]`` and the action taken at ``t - 1`` (zeros at ``t = 0``).
+    """
+    last = jnp.concatenate([jnp.zeros_like(ep.action_inputs[:1]), ep.action_inputs], axis=0)
+    return agent_inputs(ep.obs, last)
+
+
+def masked_mean(x: Array, mask: Array) -> Array:
+    """Mean of ``x`` over the entries where ``mask`` (broadcast) is set; 0 if none are."""
+    mask = jnp.broadcast_to(mask, x.shape).astype(x.dtype)
+    return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
+
+
+def make_optimizer(config: Config, lr: float) -> optax.GradientTransformation:
+    """PyMARL's optimiser: global-norm clipping, then RMSprop (alpha 0.99, eps 1e-5) or Adam."""
+    if config.optimizer == "rmsprop":
+        opt = optax.rmsprop(lr, decay=config.rms_alpha, eps=config.rms_eps)
+    else:
+        opt = optax.adam(lr)
+    return optax.chain(optax.clip_by_global_norm(config.grad_clip), opt)
+
+
+def gather_actions(q: Array, actions: Array) -> Array:
+    """``q [..., A]`` at integer ``actions [...]`` -> ``[...]``."""
+    return jnp.take_along_axis(q, actions[..., None], axis=-1)[..., 0]

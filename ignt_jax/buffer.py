@@ -1,0 +1,82 @@
+"""Episode replay (PyMARL's episode buffer): fixed-length episodes with padding masks.
+
+Episodes are stored batch-major, ``[capacity, T(+1), ...]``; the learner transposes a sampled
+batch to time-major for the recurrent unroll. Capacity is counted in episodes.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+Array = jax.Array
+
+
+@struct.dataclass
+class Episode:
+    """One fixed-length episode (``T`` = the env's episode limit); leading batch axes allowed.
+
+    A step ``t`` is real while ``mask[t]``; after the episode ends the env is frozen, its
+    observations repeat and every later step is padding.
+    """
+
+    obs: Array  # [T+1, N, obs_dim]; obs[t+1] follows actions[t]
+    state: Array  # [T+1, state_dim] global state
+    avail: Array  # [T+1, N, n_actions] bool (all True, width 1, for continuous actions)
+    actions: Array  # [T, N] int32, or [T, N, action_dim] pre-squash samples
+    action_inputs: Array  # [T, N, A]: one-hot (discrete) or squashed (continuous) actions
+    reward: Array  # [T] team reward, 0 on padding
+    terminated: Array  # [T] bool: a true end at step t (no bootstrap)
+    mask: Array  # [T] bool: step t is a real transition
+    won: Array  # [] bool: the episode was won (False where the env has no notion of it)
+
+    @property
+    def episode_return(self) -> Array:
+        return jnp.sum(self.reward * self.mask, axis=-1)
+
+    @property
+    def length(self) -> Array:
+        return jnp.sum(self.mask, axis=-1)
+
+
+@struct.dataclass
+class EpisodeBuffer:
+    """A ring buffer of episodes; ``size`` counts the filled slots."""
+
+    data: Episode  # every leaf [capacity, ...]
+    insert_pos: Array  # [] int32
+    size: Array  # [] int32
+
+    @property
+    def capacity(self) -> int:
+        return self.data.reward.shape[0]
+
+
+def buffer_init(example: Episode, capacity: int) -> EpisodeBuffer:
+    """An empty buffer shaped like ``example`` (one episode, no batch axis)."""
+    data = jax.tree.map(lambda x: jnp.zeros((capacity, *x.shape), x.dtype), example)
+    return EpisodeBuffer(data=data, insert_pos=jnp.int32(0), size=jnp.int32(0))
+
+
+def buffer_add(buffer: EpisodeBuffer, episodes: Episode) -> EpisodeBuffer:
+    """Insert a batch of episodes (every leaf ``[B, ...]``), overwriting the oldest."""
+    batch = episodes.reward.shape[0]
+    idx = (buffer.insert_pos + jnp.arange(batch)) % buffer.capacity
+    data = jax.tree.map(lambda store, new: store.at[idx].set(new), buffer.data, episodes)
+    return buffer.replace(
+        data=data,
+        insert_pos=(buffer.insert_pos + batch) % buffer.capacity,
+        size=jnp.minimum(buffer.size + batch, buffer.capacity),
+    )
+
+
+def buffer_sample(buffer: EpisodeBuffer, key: Array, batch_size: int) -> Episode:
+    """``batch_size`` episodes drawn uniformly (with replacement) from the filled slots."""
+    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))
+    return jax.tree.map(lambda x: x[idx], buffer.data)
+
+
+def time_major(episodes: Episode) -> Episode:
+    """``[B, T, ...] -> [T, B, ...]`` for every per-step leaf (``won`` stays ``[B]``)."""
+    return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1) if x.ndim >= 2 else x, episodes)

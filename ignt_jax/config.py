@@ -1,0 +1,213 @@
+"""The experiment configuration: one typed, frozen, validated dataclass.
+
+Defaults are PyMARL's SMAC hyperparameters (DESIGN.md section 5) except where a field says
+otherwise. Static, shape-deciding values live here; nothing is written back into a config
+during training (derived values are properties).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+ALGOS = (
+    "vdn",
+    "qmix",
+    "qtran",
+    "fop",
+    "vdn_ignt",
+    "qmix_ignt",
+    "qtran_ignt",
+    "fop_ignt",
+    "vdn_mac",
+    "qmix_mac",
+    "qtran_mac",
+    "fop_mac",
+)
+
+
+class ConfigError(ValueError):
+    """A bad configuration value; the message names the field and what is allowed."""
+
+
+@dataclass(frozen=True)
+class Config:
+    # ----- what to run
+    algo: str = "vdn_ignt"
+    env: str = "mpe:cooperative_navigation"
+    env_params: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+    seeds: int = 1  # number of seeds run side by side (vmapped): seed, seed+1, ...
+    total_steps: int = 50_000  # env steps per seed
+    # ----- rollouts and replay
+    n_envs: int = 8  # episodes collected per iteration
+    buffer_size: int = 5000  # episodes
+    batch_size: int = 32  # episodes per update
+    updates_per_iteration: int = 1
+    # ----- optimisation
+    gamma: float = 0.99
+    lr: float = 5e-4  # critic / Q-network learning rate
+    actor_lr: float = 5e-4
+    optimizer: str = "rmsprop"
+    rms_alpha: float = 0.99
+    rms_eps: float = 1e-5
+    grad_clip: float = 10.0
+    target_update_interval: int = 200  # episodes between hard target refreshes
+    td_lambda: float = 0.0  # 0: one-step targets
+    # ----- networks
+    hidden_dim: int = 64
+    mixing_embed_dim: int = 32
+    hypernet_embed: int = 64
+    qtran_hidden: int = 64
+    qtran_opt_coef: float = 1.0
+    qtran_nopt_coef: float = 0.1
+    fop_heads: int = 4
+    # ----- exploration (value-based)
+    epsilon_start: float = 1.0
+    epsilon_finish: float = 0.05
+    epsilon_anneal_steps: int = 50_000
+    # ----- temperature (actor-critics)
+    alpha_mode: str = "anneal"  # "anneal" (FOP) or "auto" (entropy tuning)
+    alpha_start: float = 0.5
+    alpha_finish: float = 0.05
+    alpha_anneal_steps: int = 50_000
+    target_entropy_scale: float = 0.5  # auto: target = scale * max entropy (discrete)
+    # ----- the IGNT transform
+    transform: str = "ignt"  # "ignt" or "identity"; set by the algo name unless given
+    transform_passes: int = 1
+    transform_hidden: int = 64
+    transform_order: str = "forward"
+    transform_condition_on_state: bool = False
+    execute: str = "decentralised"  # the env executes each agent's own u_i
+    # ----- evaluation, logging, checkpoints
+    eval_interval: int = 5_000  # env steps between evaluations (one compiled chunk)
+    eval_episodes: int = 32
+    checkpoint_every: int = 1  # chunks between checkpoints
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    # ----- derived values (computed, never stored)
+    @property
+    def family(self) -> str:
+        """``value`` (VDN/QMIX/QTRAN), ``fop`` or ``mac`` (IGNT-MAC, any mixer)."""
+        if self.algo.endswith(("_ignt", "_mac")):
+            return "mac"
+        return "fop" if self.algo == "fop" else "value"
+
+    @property
+    def mixer(self) -> str:
+        return self.algo.split("_")[0]
+
+    @property
+    def transform_kind(self) -> str:
+        """``*_mac`` runs IGNT-MAC without the transform (the ablation); ``*_ignt`` uses the
+        ``transform`` field (``ignt`` by default)."""
+        return "identity" if self.algo.endswith("_mac") else self.transform
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n")
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> Config:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ConfigError(
+                f"unknown config field(s) {', '.join(unknown)}; valid fields: {', '.join(sorted(known))}"
+            )
+        return cls(**values)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Config:
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+    def replace(self, **changes: Any) -> Config:
+        return dataclasses.replace(self, **changes)
+
+
+def _check(ok: bool, name: str, value: Any, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"config field {name!r} = {value!r} is invalid: must be {allowed}")
+
+
+def _validate(c: Config) -> None:
+    for f in fields(c):
+        value = getattr(c, f.name)
+        expected = {"int": int, "float": (int, float), "str": str, "bool": bool}.get(str(f.type))
+        if expected is not None:
+            bad_bool = isinstance(value, bool) and str(f.type) in ("int", "float")
+            _check(
+                isinstance(value, expected) and not bad_bool,
+                f.name,
+                value,
+                f"of type {f.type}",
+            )
+            if isinstance(value, float):
+                _check(math.isfinite(value), f.name, value, "finite")
+    _check(c.algo in ALGOS, "algo", c.algo, f"one of {', '.join(ALGOS)}")
+    _check(isinstance(c.env_params, dict), "env_params", c.env_params, "a dict")
+    for name in (
+        "seeds",
+        "total_steps",
+        "n_envs",
+        "buffer_size",
+        "batch_size",
+        "updates_per_iteration",
+        "target_update_interval",
+        "hidden_dim",
+        "mixing_embed_dim",
+        "hypernet_embed",
+        "qtran_hidden",
+        "fop_heads",
+        "transform_passes",
+        "transform_hidden",
+        "eval_interval",
+        "eval_episodes",
+        "checkpoint_every",
+    ):
+        _check(getattr(c, name) >= 1, name, getattr(c, name), "an integer >= 1")
+    _check(c.seed >= 0, "seed", c.seed, "an integer >= 0")
+    _check(0.0 <= c.gamma <= 1.0, "gamma", c.gamma, "in [0, 1]")
+    _check(0.0 <= c.td_lambda <= 1.0, "td_lambda", c.td_lambda, "in [0, 1]")
+    for name in ("lr", "actor_lr", "grad_clip", "rms_eps", "alpha_start", "alpha_finish"):
+        _check(getattr(c, name) > 0, name, getattr(c, name), "> 0")
+    _check(0.0 < c.rms_alpha < 1.0, "rms_alpha", c.rms_alpha, "in (0, 1)")
+    for name in ("epsilon_start", "epsilon_finish"):
+        _check(0.0 <= getattr(c, name) <= 1.0, name, getattr(c, name), "in [0, 1]")
+    _check(c.epsilon_anneal_steps >= 0, "epsilon_anneal_steps", c.epsilon_anneal_steps, ">= 0")
+    _check(c.alpha_anneal_steps >= 0, "alpha_anneal_steps", c.alpha_anneal_steps, ">= 0")
+    _check(
+        0.0 < c.target_entropy_scale <= 1.0,
+        "target_entropy_scale",
+        c.target_entropy_scale,
+        "in (0, 1]",
+    )
+    _check(c.optimizer in ("rmsprop", "adam"), "optimizer", c.optimizer, "'rmsprop' or 'adam'")
+    _check(c.alpha_mode in ("anneal", "auto"), "alpha_mode", c.alpha_mode, "'anneal' or 'auto'")
+    _check(c.transform in ("ignt", "identity"), "transform", c.transform, "'ignt' or 'identity'")
+    _check(
+        c.transform_order in ("forward", "reverse", "alternate"),
+        "transform_order",
+        c.transform_order,
+        "'forward', 'reverse' or 'alternate'",
+    )
+    _check(
+        c.execute == "decentralised",
+        "execute",
+        c.execute,
+        "'decentralised' (the env executes each agent's own action; 'transformed' is not built yet)",
+    )
+    _check(
+        c.batch_size <= c.buffer_size,
+        "batch_size",
+        c.batch_size,
+        f"<= buffer_size ({c.buffer_size})",
+    )

@@ -1,0 +1,102 @@
+"""Shared networks: the recurrent agent (PyMARL's RNNAgent), policy heads and utilities.
+
+Every agent shares one set of parameters; the input is ``obs ‖ last action ‖ agent id``
+(:func:`agent_inputs`). Modules broadcast over any leading axes, so ``[B, N, in]`` inputs give
+``[B, N, out]`` outputs with the agent axis kept.
+"""
+
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+Array = jax.Array
+
+
+class RecurrentAgent(nn.Module):
+    """Dense -> ReLU -> GRU -> Dense, one step: ``(h [..., H], x [..., in]) -> (h', out)``."""
+
+    hidden_dim: int
+    out_dim: int
+
+    @nn.compact
+    def __call__(self, h: Array, x: Array) -> tuple[Array, Array]:
+        z = nn.relu(nn.Dense(self.hidden_dim, name="embed")(x))
+        h, z = nn.GRUCell(self.hidden_dim, name="gru")(h, z)
+        return h, nn.Dense(self.out_dim, name="head")(z)
+
+
+class Utility(nn.Module):
+    """An individual utility evaluated at a (transformed) action: ``Q_i(τ_i, ũ_i)``.
+
+    ``features [..., F]`` (the critic GRU's output for agent i) and ``action [..., d]`` ->
+    ``[...]``. Discrete actions enter as (transformed) one-hot vectors (DESIGN.md section 5).
+    """
+
+    hidden_dim: int
+
+    @nn.compact
+    def __call__(self, features: Array, action: Array) -> Array:
+        x = jnp.concatenate([features, action], axis=-1)
+        x = nn.relu(nn.Dense(self.hidden_dim, name="hidden")(x))
+        return nn.Dense(1, name="out")(x)[..., 0]
+
+
+def agent_inputs(obs: Array, last_action: Array) -> Array:
+    """``obs [..., N, O]``, ``last_action [..., N, A]`` (one-hot or continuous) -> inputs with
+    a one-hot agent id appended: ``[..., N, O + A + N]``."""
+    n_agents = obs.shape[-2]
+    ids = jnp.broadcast_to(
+        jnp.eye(n_agents, dtype=obs.dtype), (*obs.shape[:-2], n_agents, n_agents)
+    )
+    return jnp.concatenate([obs, last_action.astype(obs.dtype), ids], axis=-1)
+
+
+def unroll(module: RecurrentAgent, params, inputs: Array, h0: Array) -> tuple[Array, Array]:
+    """Run a recurrent agent over time: ``inputs [T, ..., in]``, ``h0 [..., H]`` ->
+    ``(outputs [T, ..., out], hiddens [T, ..., H])`` where ``hiddens[t]`` is the state after
+    step ``t``."""
+
+    def one_step(h, x):
+        h, out = module.apply(params, h, x)
+        return h, (out, h)
+
+    _, (outputs, hiddens) = jax.lax.scan(one_step, h0, inputs)
+    return outputs, hiddens
+
+
+def masked_logits(logits: Array, avail: Array) -> Array:
+    """Unavailable actions get a very negative logit (not -inf, so gradients stay finite)."""
+    return jnp.where(avail, logits, -1e10)
+
+
+def categorical_log_probs(logits: Array, avail: Array) -> Array:
+    """Log-probabilities of a categorical policy restricted to the available actions."""
+    return jax.nn.log_softmax(masked_logits(logits, avail), axis=-1)
+
+
+def tanh_gaussian_sample(key: Array, mean: Array, log_std: Array) -> tuple[Array, Array]:
+    """Reparameterised sample of a tanh-squashed Gaussian.
+
+    Returns ``(pre_squash u [..., d], log π(tanh u) [...])``: the critic sees the pre-squash
+    sample (DESIGN.md section 5) and the density includes the tanh correction.
+    """
+    std = jnp.exp(log_std)
+    u = mean + std * jax.random.normal(key, mean.shape)
+    return u, tanh_gaussian_log_prob(u, mean, log_std)
+
+
+def tanh_gaussian_log_prob(u: Array, mean: Array, log_std: Array) -> Array:
+    """``log π(tanh u)`` for pre-squash ``u``: Normal log-density minus ``Σ log(1 - tanh²u)``."""
+    z = (u - mean) / jnp.exp(log_std)
+    normal = -0.5 * z**2 - log_std - 0.5 * jnp.log(2.0 * jnp.pi)
+    # log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)), stable for large |u|.
+    correction = 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+    return jnp.sum(normal - correction, axis=-1)
+
+
+def split_gaussian_head(out: Array, min_log_std: float = -5.0, max_log_std: float = 2.0):
+    """``[..., 2d] -> (mean [..., d], log_std [..., d])`` with the log-std clipped."""
+    mean, log_std = jnp.split(out, 2, axis=-1)
+    return mean, jnp.clip(log_std, min_log_std, max_log_std)

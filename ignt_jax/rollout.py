@@ -1,0 +1,115 @@
+"""Roll out a batch of envs for one whole episode each, recording fixed-length episodes.
+
+Each env runs for its episode limit ``T``; once an episode is done the env is frozen (its state
+and observation stay as they were) and the remaining steps are padding (``mask`` False). This is
+PyMARL's episode runner, vectorised, with ``terminated`` and ``truncated`` kept apart.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from envs.core import Env
+from ignt_jax.algos.base import ActFn
+from ignt_jax.buffer import Episode
+
+Array = jax.Array
+
+
+def action_input_dim(env: Env) -> int:
+    """Width of the last-action part of the agent input."""
+    return env.n_actions if env.discrete else env.action_dim
+
+
+def avail_or_ones(env: Env, state) -> Array:
+    """``[N, n_actions]`` availability, or all-True ``[N, 1]`` for continuous actions."""
+    if env.discrete:
+        return env.avail_actions(state)
+    return jnp.ones((env.num_agents, 1), jnp.bool_)
+
+
+def to_env_actions(env: Env, actions: Array) -> tuple[Array, Array]:
+    """Policy outputs -> ``(env actions, last-action inputs)`` for one env.
+
+    Discrete actions pass through (inputs are one-hot). Continuous policies output pre-squash
+    samples; ``tanh`` maps them to ``(-1, 1)`` (the input) and then affinely onto each agent's
+    action box (what the env executes).
+    """
+    if env.discrete:
+        return actions, jax.nn.one_hot(actions, env.n_actions)
+    squashed = jnp.tanh(actions)
+    lows = jnp.array([s.low for s in env.agent_action_spaces], jnp.float32)[:, None]
+    highs = jnp.array([s.high for s in env.agent_action_spaces], jnp.float32)[:, None]
+    return lows + (squashed + 1.0) * 0.5 * (highs - lows), squashed
+
+
+def run_episodes(
+    env: Env,
+    act: ActFn,
+    init_hidden,
+    params,
+    key: Array,
+    n_envs: int,
+    t_env: Array,
+    explore: bool,
+) -> Episode:
+    """``n_envs`` episodes under policy ``act`` -> :class:`Episode` with leaves ``[B, ...]``."""
+    key_reset, key_steps = jax.random.split(key)
+    obs, env_state = jax.vmap(env.reset)(jax.random.split(key_reset, n_envs))
+    n_in = action_input_dim(env)
+    carry = (
+        env_state,
+        obs,
+        init_hidden(n_envs),
+        jnp.zeros((n_envs, env.num_agents, n_in), jnp.float32),
+        jnp.ones((n_envs,), jnp.bool_),
+    )
+    step_env = jax.vmap(env.step)
+    to_env = jax.vmap(lambda a: to_env_actions(env, a))
+    global_state = jax.vmap(env.global_state)
+    avail_fn = jax.vmap(lambda s: avail_or_ones(env, s))
+
+    def one_step(carry, key):
+        env_state, obs, hidden, last_action, active = carry
+        key_act, key_env = jax.random.split(key)
+        avail = avail_fn(env_state)
+        actions, hidden = act(params, hidden, obs, last_action, avail, key_act, t_env, explore)
+        env_actions, action_inputs = to_env(actions)
+        next_obs, next_state, reward, done, info = step_env(
+            jax.random.split(key_env, n_envs), env_state, env_actions
+        )
+        frozen = lambda new, old: jnp.where(  # noqa: E731
+            active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old
+        )
+        next_state = jax.tree.map(frozen, next_state, env_state)
+        next_obs = frozen(next_obs, obs)
+        record = {
+            "obs": obs,
+            "state": global_state(env_state),
+            "avail": avail,
+            "actions": actions,
+            "action_inputs": action_inputs.astype(jnp.float32),
+            "reward": jnp.where(active, reward, 0.0),
+            "terminated": info["terminated"] & active,
+            "mask": active,
+            "won": info.get("won", jnp.zeros_like(done)) & active,
+        }
+        carry = (next_state, next_obs, hidden, action_inputs.astype(jnp.float32), active & ~done)
+        return carry, record
+
+    carry, steps = jax.lax.scan(one_step, carry, jax.random.split(key_steps, env.max_steps))
+    final_state, final_obs = carry[0], carry[1]
+    swap = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731  [T, B, ...] -> [B, T, ...]
+    append = lambda seq, last: jnp.concatenate([swap(seq), last[:, None]], axis=1)  # noqa: E731
+    return Episode(
+        obs=append(steps["obs"], final_obs),
+        state=append(steps["state"], global_state(final_state)),
+        avail=append(steps["avail"], avail_fn(final_state)),
+        actions=swap(steps["actions"]),
+        action_inputs=swap(steps["action_inputs"]),
+        reward=swap(steps["reward"]),
+        terminated=swap(steps["terminated"]),
+        mask=swap(steps["mask"]),
+        won=jnp.any(steps["won"], axis=0),
+    )
