@@ -50,7 +50,7 @@ def make(name: str, **params) -> Env:
     factory = _REGISTRY[name]
     signature = inspect.signature(factory)
     accepts_any = any(p.kind is p.VAR_KEYWORD for p in signature.parameters.values())
-    valid = [p for p in signature.parameters if signature.parameters[p].kind is not p.VAR_KEYWORD]
+    valid = [n for n, p in signature.parameters.items() if p.kind is not p.VAR_KEYWORD]
     unknown = sorted(set(params) - set(valid))
     if unknown and not accepts_any:
         raise ValueError(

@@ -1,0 +1,1 @@
+"""The MPE2 scenarios, one module each."""
