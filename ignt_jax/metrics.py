@@ -1,0 +1,234 @@
+"""Host-side metric logging: per-seed rows to ``metrics.csv`` and ``metrics.jsonl``.
+
+The training driver turns each chunk's metrics pytree (leading seed axis, then an evaluation
+axis) into rows with ``per_seed_rows`` and appends them with ``MetricsWriter``. Nothing here
+runs under ``jit``; seeds are never averaged inside training, only here via ``aggregate``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+CSV_NAME = "metrics.csv"
+JSONL_NAME = "metrics.jsonl"
+
+
+def _to_python(value: Any) -> Any:
+    """A JSON/CSV-friendly Python scalar for numpy/jax scalars and 0-d arrays."""
+    if isinstance(value, jax.Array | np.ndarray | np.generic):
+        arr = np.asarray(value)
+        if arr.ndim != 0:
+            raise ValueError(f"metric values must be scalars, got shape {arr.shape}")
+        return arr.item()
+    return value
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def read_csv_rows(path: str | os.PathLike[str]) -> list[dict[str, str]]:
+    """All complete rows of a metrics CSV as dicts of strings (a torn last line is skipped)."""
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None:
+            return []
+        return [dict(zip(header, r)) for r in reader if len(r) == len(header)]
+
+
+class MetricsWriter:
+    """Appends metric rows to ``run_dir/metrics.csv`` and ``run_dir/metrics.jsonl``.
+
+    The CSV columns are fixed by the first row ever written (or by the header of an existing
+    file, on resume). Later rows may omit columns (written as empty cells) but may not add
+    new ones (ValueError), so a CSV never silently changes shape. The JSONL file holds each
+    row as given, with NaN/inf as Python's ``NaN``/``Infinity`` tokens. Every write is flushed.
+    """
+
+    def __init__(self, run_dir: str | os.PathLike[str], step_key: str = "env_steps") -> None:
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.csv_path = self.run_dir / CSV_NAME
+        self.jsonl_path = self.run_dir / JSONL_NAME
+        self.step_key = step_key
+        self.columns: list[str] | None = self._read_header()
+
+    def _read_header(self) -> list[str] | None:
+        if not self.csv_path.exists():
+            return None
+        with open(self.csv_path, newline="") as f:
+            header = next(csv.reader(f), None)
+        return header or None
+
+    def write(self, row: Mapping[str, Any]) -> None:
+        """Append one row."""
+        self.write_rows([row])
+
+    def write_rows(self, rows: Iterable[Mapping[str, Any]]) -> None:
+        """Append rows to both files; all rows are checked before anything is written."""
+        rows = [{k: _to_python(v) for k, v in r.items()} for r in rows]
+        if not rows:
+            return
+        new_file = self.columns is None
+        columns = list(rows[0]) if self.columns is None else self.columns
+        for r in rows:
+            unknown = [k for k in r if k not in columns]
+            if unknown:
+                raise ValueError(
+                    f"metric row has keys {unknown} not among the CSV columns {columns}; "
+                    "columns are fixed by the first row"
+                )
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=columns, restval="", lineterminator="\n")
+        if new_file:
+            writer.writeheader()
+        writer.writerows(rows)
+        lines = "".join(json.dumps(r) + "\n" for r in rows)
+        with open(self.csv_path, "a", newline="") as f:
+            f.write(buf.getvalue())
+            f.flush()
+        with open(self.jsonl_path, "a") as f:
+            f.write(lines)
+            f.flush()
+        self.columns = columns
+
+    def truncate_after(self, env_steps: int | float) -> int:
+        """Drop rows whose ``step_key`` exceeds ``env_steps`` (e.g. beyond the checkpoint that
+        a run resumes from), so a resumed run does not log those steps twice.
+
+        Torn rows from a crash mid-write are dropped too. Both files are rewritten atomically.
+        Returns the number of CSV rows dropped.
+        """
+        dropped = 0
+        if self.csv_path.exists() and self.columns is not None:
+            rows = read_csv_rows(self.csv_path)
+            with open(self.csv_path, newline="") as f:
+                total = max(sum(1 for _ in csv.reader(f)) - 1, 0)
+            keep = [r for r in rows if not _beyond(r.get(self.step_key), env_steps)]
+            dropped = total - len(keep)
+            buf = io.StringIO()
+            writer = csv.DictWriter(buf, fieldnames=self.columns, lineterminator="\n")
+            writer.writeheader()
+            writer.writerows(keep)
+            _atomic_write_text(self.csv_path, buf.getvalue())
+        if self.jsonl_path.exists():
+            kept_lines = []
+            for line in self.jsonl_path.read_text().splitlines():
+                try:
+                    r = json.loads(line)
+                except json.JSONDecodeError:
+                    continue  # torn last line
+                if not _beyond(r.get(self.step_key), env_steps):
+                    kept_lines.append(line + "\n")
+            _atomic_write_text(self.jsonl_path, "".join(kept_lines))
+        return dropped
+
+
+def _beyond(value: Any, env_steps: int | float) -> bool:
+    """Whether a row's step value is past ``env_steps``; rows without one are kept."""
+    if value is None or value == "":
+        return False
+    return float(value) > env_steps
+
+
+def _path_name(path: tuple[Any, ...]) -> str:
+    """``"a/b"`` for a pytree key path (dict keys, attribute names, sequence indices)."""
+    parts = []
+    for k in path:
+        for attr in ("key", "name", "idx"):
+            if hasattr(k, attr):
+                parts.append(str(getattr(k, attr)))
+                break
+        else:
+            parts.append(str(k))
+    return "/".join(parts)
+
+
+def per_seed_rows(
+    metrics: Any, seeds: Sequence[int], extra: Mapping[str, Any] | None = None
+) -> list[dict[str, Any]]:
+    """One row per evaluation per seed from a metrics pytree of ``[S, E]`` arrays.
+
+    ``metrics`` is a dict (or any pytree; nested names are joined with ``/``) whose leaves
+    all have shape ``[S, E]``: S = ``len(seeds)`` vmapped seeds, E evaluations in the chunk.
+    Each row is ``{**extra, "seed": seeds[s], name: metrics[name][s, e], ...}`` as Python
+    scalars. Rows are ordered by evaluation, then seed, so the file stays in step order.
+    """
+    extra = dict(extra or {})
+    leaves, _ = jax.tree_util.tree_flatten_with_path(metrics)
+    named = {_path_name(p): np.asarray(jax.device_get(v)) for p, v in leaves}
+    if not named:
+        raise ValueError("metrics pytree has no leaves")
+    if "seed" in named:
+        raise ValueError("'seed' is reserved for the seed column; rename that metric")
+    clash = sorted((set(named) | {"seed"}) & set(extra))
+    if clash:
+        raise ValueError(f"extra keys {clash} collide with metric names or 'seed'")
+    n_seeds = len(seeds)
+    n_evals = None
+    for name, arr in named.items():
+        if arr.ndim != 2 or arr.shape[0] != n_seeds:
+            raise ValueError(
+                f"metric {name!r} has shape {arr.shape}; expected [S={n_seeds}, E] "
+                "(seed axis first, then evaluations)"
+            )
+        if n_evals is None:
+            n_evals = arr.shape[1]
+        elif arr.shape[1] != n_evals:
+            raise ValueError(f"metric {name!r} has {arr.shape[1]} evaluations, others {n_evals}")
+    extra = {k: _to_python(v) for k, v in extra.items()}
+    return [
+        {**extra, "seed": int(seed), **{n: a[s, e].item() for n, a in named.items()}}
+        for e in range(n_evals or 0)
+        for s, seed in enumerate(seeds)
+    ]
+
+
+def aggregate(
+    rows: Iterable[Mapping[str, Any]], key: str, by: str = "env_steps"
+) -> dict[str, np.ndarray]:
+    """Across-seed statistics of ``key`` at each distinct value of ``by``.
+
+    Returns arrays aligned on the sorted ``by`` values: ``{by, "mean", "std", "min", "max",
+    "count"}``. ``std`` is the population std (ddof=0), so a single seed gives 0, not NaN.
+    Rows whose ``key`` or ``by`` is missing or empty are skipped; values may be strings (as
+    read from the CSV). NaN values propagate into that step's statistics, on purpose.
+    """
+    groups: dict[float, list[float]] = {}
+    for r in rows:
+        x, y = r.get(by), r.get(key)
+        if x is None or x == "" or y is None or y == "":
+            continue
+        groups.setdefault(float(x), []).append(float(y))
+    steps = sorted(groups)
+    vals = [np.asarray(groups[s], dtype=np.float64) for s in steps]
+    as_int = all(math.isfinite(s) and s == int(s) for s in steps)
+    return {
+        by: np.asarray(steps, dtype=np.int64 if as_int else np.float64),
+        "mean": np.asarray([v.mean() for v in vals]),
+        "std": np.asarray([v.std() for v in vals]),
+        "min": np.asarray([v.min() for v in vals]),
+        "max": np.asarray([v.max() for v in vals]),
+        "count": np.asarray([v.size for v in vals], dtype=np.int64),
+    }
