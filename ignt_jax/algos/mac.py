@@ -1,0 +1,402 @@
+"""IGNT-MAC: the soft multi-agent actor-critic with X's critic structure (DESIGN.md section 5).
+
+* Actors: individual stochastic policies ``π_i(u_i|τ_i)`` (shared recurrent network):
+  categorical with available-action masks, or tanh-squashed Gaussian.
+* Critic: ``Q_jt(τ, ũ)`` with ``ũ = F(u)`` (:class:`ignt_jax.transforms.IGNT`, or the
+  identity for ``*_mac``): a recurrent encoder gives per-agent features ``z_i``, the utility
+  ``Q_i(z_i, ũ_i)`` is evaluated at the *transformed* action, and X's mixer combines them.
+  Discrete actions enter the transform as one-hot vectors, continuous ones as pre-squash
+  samples. ``F``'s parameters are trained by the critic loss.
+* Critic target (Eq. 12): ``y = r + γ(1 − terminated)[Q_jt⁻(τ', F⁻(u')) − α Σ_i log π_i(u'_i)]``
+  with ``u' ~ π(·|τ')``, optionally as a TD(λ) return; ``log_det`` of ``F`` is 0 (asserted in
+  the metrics as ``log_det_abs``).
+* Actor (Eqs. 15–16): minimise ``E[α Σ_i log π_i(u_i) − Q_jt(τ, F(u))]``. Discrete: for each
+  agent ``i`` the exact expectation over its own actions, the other agents' actions fixed at a
+  fresh sample from their policies; continuous: the reparameterised gradient through ``F``.
+* FOP's mixer needs soft individual values: here ``V_i = α logsumexp_a Q_i(z_i, F(u^{i←a})_i)/α``
+  over agent ``i``'s available actions with the others' actions fixed (discrete only).
+* QTRAN keeps its opt/nopt losses, the policies' modes standing in for the greedy actions.
+* Temperature: FOP's linear annealing or automatic entropy tuning (``alpha_mode``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from envs.core import Env
+from ignt_jax.algos.base import Algorithm, LearnerState
+from ignt_jax.algos.common import episode_inputs, make_optimizer, masked_mean
+from ignt_jax.algos.mixing import JointMixer, make_joint_mixer
+from ignt_jax.buffer import Episode, time_major
+from ignt_jax.config import Config, ConfigError
+from ignt_jax.mixers import qtran_losses, soft_value
+from ignt_jax.networks import (
+    RecurrentAgent,
+    Utility,
+    agent_inputs,
+    categorical_log_probs,
+    masked_logits,
+    split_gaussian_head,
+    tanh_gaussian_log_prob,
+    unroll,
+)
+from ignt_jax.rollout import action_input_dim
+from ignt_jax.schedules import linear_schedule
+from ignt_jax.targets import td_lambda_targets
+from ignt_jax.transforms import IGNT
+
+Array = jax.Array
+
+
+@dataclass(frozen=True)
+class MACNets:
+    """The modules of IGNT-MAC (parameters live in separate subtrees, see :func:`init_params`)."""
+
+    actor: RecurrentAgent
+    encoder: RecurrentAgent
+    utility: Utility
+    transform: IGNT
+    mixer: JointMixer
+    discrete: bool
+    n_agents: int
+    action_width: int  # one-hot width (discrete) or action_dim (continuous)
+    condition_on_state: bool
+
+
+@dataclass(frozen=True)
+class JointValue:
+    """``Q_jt`` and what went into it, for losses and metrics."""
+
+    q_jt: Array  # [...]
+    v: Array  # [...] QTRAN's V(s) (zeros for the other mixers)
+    qs: Array  # [..., N] utilities at the transformed actions
+    log_det: Array  # [...] of F
+
+
+def make_nets(config: Config, env: Env) -> MACNets:
+    n, width = env.num_agents, action_input_dim(env)
+    actor_out = env.n_actions if env.discrete else 2 * env.action_dim
+    if config.mixer == "fop" and not env.discrete:
+        raise ConfigError(
+            f"config field 'algo' = {config.algo!r} is invalid for {config.env!r}: FOP's soft "
+            "values need discrete actions"
+        )
+    return MACNets(
+        actor=RecurrentAgent(config.hidden_dim, actor_out),
+        encoder=RecurrentAgent(config.hidden_dim, config.hidden_dim),
+        utility=Utility(config.hidden_dim),
+        transform=IGNT(
+            n_agents=n,
+            action_dim=width,
+            passes=config.transform_passes,
+            hidden=config.transform_hidden,
+            order=config.transform_order,
+            identity=config.transform_kind == "identity",
+        ),
+        mixer=make_joint_mixer(config, n),
+        discrete=env.discrete,
+        n_agents=n,
+        action_width=width,
+        condition_on_state=config.transform_condition_on_state,
+    )
+
+
+def init_params(nets: MACNets, key: Array, obs_dim: int, state_dim: int) -> dict:
+    """``{"actor", "critic": {"encoder", "utility", "transform", "mixer"}, "log_alpha"}``."""
+    n, w, hdim = nets.n_agents, nets.action_width, nets.encoder.hidden_dim
+    keys = jax.random.split(key, 5)
+    x = jnp.zeros((1, n, obs_dim + w + n))
+    h = jnp.zeros((1, n, hdim))
+    u = jnp.zeros((1, n, w))
+    state = jnp.zeros((1, state_dim))
+    cond = state if nets.condition_on_state else None
+    critic = {
+        "encoder": nets.encoder.init(keys[1], h, x),
+        "utility": nets.utility.init(keys[2], h, u),
+        "transform": nets.transform.init(keys[3], u, cond),
+        "mixer": nets.mixer.init(keys[4], jnp.zeros((1, n)), state, h, u, jnp.zeros((1, n))),
+    }
+    return {
+        "actor": nets.actor.init(keys[0], h, x),
+        "critic": critic,
+        "log_alpha": jnp.zeros(()),
+    }
+
+
+# ----- the critic -------------------------------------------------------------------------
+def joint_value(
+    nets: MACNets, critic: dict, features: Array, u: Array, state: Array, vs: Array | None = None
+) -> JointValue:
+    """``Q_jt(τ, F(u))``: ``features [..., N, H]``, ``u [..., N, w]``, ``state [..., S]``."""
+    cond = state if nets.condition_on_state else None
+    u_tilde, log_det = nets.transform.apply(critic["transform"], u, cond)
+    qs = nets.utility.apply(critic["utility"], features, u_tilde)
+    q_jt, v = nets.mixer.apply(critic["mixer"], qs, state, features, u_tilde, vs)
+    return JointValue(q_jt=q_jt, v=v, qs=qs, log_det=log_det)
+
+
+def replace_own_action(u_onehot: Array) -> Array:
+    """``u [..., N, A]`` -> ``[..., N(i), A(a), N, A]``: slot ``i`` set to action ``a``."""
+    n, a = u_onehot.shape[-2:]
+    own = jnp.eye(n, dtype=jnp.bool_)[:, None, :, None]  # [N, 1, N, 1]
+    choice = jnp.eye(a, dtype=u_onehot.dtype)[None, :, None, :]  # [1, A, 1, A]
+    return jnp.where(own, choice, u_onehot[..., None, None, :, :])
+
+
+def own_action_values(
+    nets: MACNets,
+    critic: dict,
+    features: Array,
+    u_onehot: Array,
+    state: Array,
+    avail: Array,
+    alpha: Array,
+) -> tuple[Array, Array, Array]:
+    """Every agent's alternatives, the others fixed (discrete actions).
+
+    Returns ``(q_jt_alt [..., N, A], own_q [..., N, A], vs [..., N])``: the joint value when
+    agent ``i`` switches to ``a``, agent ``i``'s own utility there, and its soft value
+    ``α logsumexp(own_q / α)`` over available actions (FOP's ``V_i``, held fixed over the
+    alternatives).
+    """
+    n, a = u_onehot.shape[-2:]
+    alt = replace_own_action(u_onehot)
+
+    def grow(x):
+        return jnp.broadcast_to(x[..., None, None, :, :], (*x.shape[:-2], n, a, *x.shape[-2:]))
+
+    feats_alt = grow(features)
+    state_alt = jnp.broadcast_to(
+        state[..., None, None, :], (*state.shape[:-1], n, a, state.shape[-1])
+    )
+    cond = state_alt if nets.condition_on_state else None
+    u_tilde, _ = nets.transform.apply(critic["transform"], alt, cond)
+    qs_alt = nets.utility.apply(critic["utility"], feats_alt, u_tilde)  # [..., N, A, N]
+    own_q = jnp.einsum("...iaj,ij->...ia", qs_alt, jnp.eye(n, dtype=qs_alt.dtype))
+    vs = soft_value(own_q, alpha, avail)
+    vs_alt = jnp.broadcast_to(vs[..., None, None, :], qs_alt.shape)
+    q_jt_alt, _ = nets.mixer.apply(critic["mixer"], qs_alt, state_alt, feats_alt, u_tilde, vs_alt)
+    return q_jt_alt, own_q, vs
+
+
+# ----- the actors -------------------------------------------------------------------------
+def policy_sample(
+    nets: MACNets, key: Array, out: Array, avail: Array
+) -> tuple[Array, Array, Array]:
+    """Sample from the policy head ``out``: ``-> (actions, critic input u, Σ_i log π_i)``.
+
+    Discrete: actions ``[..., N]`` int, ``u`` one-hot; continuous: pre-squash ``u`` (= actions).
+    """
+    if nets.discrete:
+        logits = masked_logits(out, avail)
+        actions = jax.random.categorical(key, logits, axis=-1)
+        log_p = jnp.take_along_axis(categorical_log_probs(out, avail), actions[..., None], axis=-1)[
+            ..., 0
+        ]
+        return actions, jax.nn.one_hot(actions, nets.action_width), jnp.sum(log_p, axis=-1)
+    mean, log_std = split_gaussian_head(out)
+    u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
+    return u, u, jnp.sum(tanh_gaussian_log_prob(u, mean, log_std), axis=-1)
+
+
+def policy_mode(nets: MACNets, out: Array, avail: Array) -> tuple[Array, Array]:
+    """The policies' modes (greedy execution, QTRAN's "optimal" action): ``(actions, u)``."""
+    if nets.discrete:
+        actions = jnp.argmax(masked_logits(out, avail), axis=-1)
+        return actions, jax.nn.one_hot(actions, nets.action_width)
+    mean, _ = split_gaussian_head(out)
+    return mean, mean
+
+
+def temperature(config: Config, params: dict, t_env: Array) -> Array:
+    """α: FOP's annealing (0.5 -> 0.05 by default) or ``exp(log_alpha)`` when tuned."""
+    if config.alpha_mode == "auto":
+        return jnp.exp(params["log_alpha"])
+    return linear_schedule(
+        config.alpha_start, config.alpha_finish, config.alpha_anneal_steps, t_env
+    )
+
+
+def target_entropy(config: Config, env: Env) -> float:
+    """Per-agent target entropy for automatic tuning."""
+    if env.discrete:
+        return config.target_entropy_scale * float(jnp.log(env.n_actions))
+    return -float(env.action_dim)
+
+
+def actor_act(nets: MACNets, actor_params, hidden, obs, last_action, avail, key, explore: bool):
+    """Decentralised execution: each agent's own action from its own policy."""
+    hidden, out = nets.actor.apply(actor_params, hidden, agent_inputs(obs, last_action))
+    if explore:
+        actions, _, _ = policy_sample(nets, key, out, avail)
+    else:
+        actions, _ = policy_mode(nets, out, avail)
+    return actions, hidden
+
+
+# ----- the losses -------------------------------------------------------------------------
+def mac_losses(
+    nets: MACNets,
+    config: Config,
+    ent_target: float,
+    params: dict,
+    target_critic: dict,
+    ep: Episode,
+    key: Array,
+    t_env: Array,
+) -> tuple[Array, dict[str, Array]]:
+    """Critic (Eq. 12), actor (Eqs. 15–16) and temperature losses on time-major episodes."""
+    T, B = ep.reward.shape
+    n, hdim = nets.n_agents, nets.encoder.hidden_dim
+    key_next, key_others, key_cont = jax.random.split(key, 3)
+    alpha = jax.lax.stop_gradient(temperature(config, params, t_env))
+    inputs = episode_inputs(ep)  # [T+1, B, N, in]
+    h0 = jnp.zeros((B, n, hdim))
+    actor_out, _ = unroll(nets.actor, params["actor"], inputs, h0)  # [T+1, B, N, out]
+    actor_out_sg = jax.lax.stop_gradient(actor_out)
+    feats, _ = unroll(nets.encoder, params["critic"]["encoder"], inputs, h0)
+    target_feats, _ = unroll(nets.encoder, target_critic["encoder"], inputs, h0)
+    mask = ep.mask.astype(jnp.float32)
+    avail = ep.avail
+
+    u_taken = jax.nn.one_hot(ep.actions, nets.action_width) if nets.discrete else ep.actions
+
+    def values(critic, f, u, state, av, key):
+        """Joint value at ``u``, with FOP's soft values where the mixer needs them."""
+        vs = None
+        if config.mixer == "fop":
+            _, _, vs = own_action_values(nets, critic, f, u, state, av, alpha)
+        return joint_value(nets, critic, f, u, state, vs)
+
+    # Critic: Eq. 12 (next actions from the current policies, values from the target critic).
+    _, u_next, logp_next = policy_sample(nets, key_next, actor_out_sg[1:], avail[1:])
+    target_next = values(target_critic, target_feats[1:], u_next, ep.state[1:], avail[1:], None)
+    next_v = target_next.q_jt - alpha * logp_next
+    targets = jax.lax.stop_gradient(
+        td_lambda_targets(ep.reward, ep.terminated, ep.mask, next_v, config.gamma, config.td_lambda)
+    )
+    taken = values(params["critic"], feats[:-1], u_taken, ep.state[:-1], avail[:-1], None)
+    metrics = {
+        "td_error_abs": masked_mean(jnp.abs(taken.q_jt - targets), mask),
+        "q_taken": masked_mean(taken.q_jt, mask),
+        "log_det_abs": masked_mean(jnp.abs(taken.log_det), mask),
+    }
+    if config.mixer == "qtran":
+        # The policies' modes stand in for QTRAN's greedy actions.
+        _, u_opt = policy_mode(nets, actor_out_sg[:-1], avail[:-1])
+        opt = values(params["critic"], feats[:-1], u_opt, ep.state[:-1], avail[:-1], None)
+        q = qtran_losses(
+            q_jt=taken.q_jt,
+            v=taken.v,
+            q_jt_opt=opt.q_jt,
+            sum_q_chosen=jnp.sum(taken.qs, axis=-1),
+            sum_q_opt=jnp.sum(opt.qs, axis=-1),
+            td_target=targets,
+            mask=mask,
+            opt_coef=config.qtran_opt_coef,
+            nopt_coef=config.qtran_nopt_coef,
+        )
+        critic_loss = q["loss"]
+        metrics |= {
+            "qtran_td": q["td"],
+            "qtran_opt": q["opt"],
+            "qtran_nopt": q["nopt"],
+            "qtran_gap": masked_mean(jnp.abs(taken.q_jt - jnp.sum(taken.qs, axis=-1)), mask),
+        }
+    else:
+        critic_loss = masked_mean((taken.q_jt - targets) ** 2, mask)
+
+    # Actor: Eqs. 15-16 against the current critic (its parameters held fixed).
+    critic_sg = jax.lax.stop_gradient(params["critic"])
+    feats_sg = jax.lax.stop_gradient(feats[:-1])
+    if nets.discrete:
+        log_p = categorical_log_probs(actor_out[:-1], avail[:-1])  # [T, B, N, A]
+        probs = jnp.exp(log_p)
+        _, u_others, _ = policy_sample(nets, key_others, actor_out_sg[:-1], avail[:-1])
+        q_alt, _, _ = own_action_values(
+            nets, critic_sg, feats_sg, u_others, ep.state[:-1], avail[:-1], alpha
+        )
+        per_agent = jnp.sum(jnp.where(avail[:-1], probs * (alpha * log_p - q_alt), 0.0), axis=-1)
+        actor_loss = masked_mean(jnp.sum(per_agent, axis=-1), mask)
+        entropy = -jnp.sum(jnp.where(avail[:-1], probs * log_p, 0.0), axis=-1)  # [T, B, N]
+    else:
+        _, u, logp = policy_sample(nets, key_cont, actor_out[:-1], avail[:-1])
+        q = joint_value(nets, critic_sg, feats_sg, u, ep.state[:-1]).q_jt
+        actor_loss = masked_mean(alpha * logp - q, mask)
+        entropy = jnp.broadcast_to((-logp / n)[..., None], (T, B, n))
+    # Temperature (auto mode): raise α while the entropy is below its target.
+    alpha_loss = 0.0
+    if config.alpha_mode == "auto":
+        alpha_loss = -params["log_alpha"] * jax.lax.stop_gradient(
+            masked_mean(ent_target - entropy, mask[..., None])
+        )
+    metrics |= {
+        "critic_loss": critic_loss,
+        "actor_loss": actor_loss,
+        "entropy": masked_mean(entropy, mask[..., None]),
+        "alpha": alpha,
+    }
+    loss = critic_loss + actor_loss + alpha_loss
+    return loss, metrics | {"loss": loss}
+
+
+def make_optimizer_tree(config: Config, params: dict) -> optax.GradientTransformation:
+    """Separate clipped optimisers for the actor, the critic and the temperature."""
+    labels = {k: jax.tree.map(lambda _, k=k: k, v) for k, v in params.items()}
+    return optax.multi_transform(
+        {
+            "actor": make_optimizer(config, config.actor_lr),
+            "critic": make_optimizer(config, config.lr),
+            "log_alpha": optax.adam(3e-4),
+        },
+        labels,
+    )
+
+
+def make_mac(config: Config, env: Env) -> Algorithm:
+    """IGNT-MAC (``*_ignt``) or its ablation without the transform (``*_mac``)."""
+    nets = make_nets(config, env)
+    ent_target = target_entropy(config, env)
+    optimizer_for = lambda params: make_optimizer_tree(config, params)  # noqa: E731
+
+    def init(key: Array) -> LearnerState:
+        params = init_params(nets, key, env.obs_dim, env.state_dim)
+        if config.alpha_mode == "auto":
+            params["log_alpha"] = jnp.log(jnp.float32(config.alpha_start))
+        return LearnerState(
+            params=params, target_params=params, opt_state=optimizer_for(params).init(params)
+        )
+
+    def init_hidden(batch: int) -> Array:
+        return jnp.zeros((batch, env.num_agents, config.hidden_dim))
+
+    def act(params, hidden, obs, last_action, avail, key, t_env, explore):
+        del t_env
+        return actor_act(nets, params["actor"], hidden, obs, last_action, avail, key, explore)
+
+    def update(learner: LearnerState, episodes: Episode, key: Array, t_env: Array):
+        ep = time_major(episodes)
+        grad_fn = jax.grad(
+            lambda p: mac_losses(
+                nets, config, ent_target, p, learner.target_params["critic"], ep, key, t_env
+            ),
+            has_aux=True,
+        )
+        grads, metrics = grad_fn(learner.params)
+        updates, opt_state = optimizer_for(learner.params).update(
+            grads, learner.opt_state, learner.params
+        )
+        params = optax.apply_updates(learner.params, updates)
+        return learner.replace(params=params, opt_state=opt_state), metrics
+
+    return Algorithm(
+        init=init,
+        init_hidden=init_hidden,
+        act=act,
+        update=update,
+        target_update_interval=config.target_update_interval,
+    )

@@ -1,0 +1,212 @@
+"""``make_train``: the whole training loop as two pure functions (DESIGN.md section 6).
+
+``init(key) -> TrainCarry`` and ``step(carry) -> (carry, metrics)``, where one ``step`` is a
+chunk of ``iterations`` iterations under ``lax.scan`` — roll out ``n_envs`` episodes, insert
+them into the replay, take ``updates_per_iteration`` gradient steps once the replay holds a
+batch, refresh the target parameters every ``target_update_interval`` episodes — followed by
+one greedy evaluation. ``step`` is jitted once; a seed sweep is ``jax.vmap`` over the carry.
+Nothing here knows about files or the command line.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+import envs
+from envs.core import Env
+from ignt_jax.algos.base import Algorithm, LearnerState
+from ignt_jax.algos.registry import make_algorithm
+from ignt_jax.buffer import EpisodeBuffer, buffer_add, buffer_init, buffer_sample
+from ignt_jax.config import Config
+from ignt_jax.rollout import run_episodes
+
+Array = jax.Array
+
+
+@struct.dataclass
+class TrainCarry:
+    """Everything one seed's training needs between chunks (a checkpoint saves exactly this)."""
+
+    learner: LearnerState
+    buffer: EpisodeBuffer
+    key: Array
+    t_env: Array  # [] int32: real env steps taken
+    episodes: Array  # [] int32: training episodes collected
+    updates: Array  # [] int32: gradient steps taken
+    chunk: Array  # [] int32: chunks completed
+    nan_update: Array  # [] int32: first update whose loss was not finite, -1 if none
+
+
+@dataclass(frozen=True)
+class TrainPlan:
+    """How a run's step budget is cut into compiled chunks."""
+
+    iterations: int  # iterations per chunk
+    n_chunks: int
+    steps_per_chunk: int  # upper bound: n_envs * episode limit * iterations
+
+
+def make_plan(config: Config, env: Env) -> TrainPlan:
+    steps_per_iteration = config.n_envs * env.max_steps
+    iterations = max(1, math.ceil(config.eval_interval / steps_per_iteration))
+    steps_per_chunk = iterations * steps_per_iteration
+    return TrainPlan(
+        iterations=iterations,
+        n_chunks=max(1, math.ceil(config.total_steps / steps_per_chunk)),
+        steps_per_chunk=steps_per_chunk,
+    )
+
+
+def seed_keys(config: Config) -> Array:
+    """One key per seed, ``PRNGKey(seed + k)``: seed ``k`` of a sweep is a run with that seed."""
+    return jnp.stack([jax.random.PRNGKey(config.seed + k) for k in range(config.seeds)])
+
+
+def make_train(
+    config: Config, env: Env | None = None
+) -> tuple[
+    Callable[[Array], TrainCarry], Callable[[TrainCarry], tuple[TrainCarry, dict]], TrainPlan
+]:
+    """``-> (init, step, plan)``; ``env`` defaults to ``envs.make(config.env, **env_params)``."""
+    env = env if env is not None else envs.make(config.env, **config.env_params)
+    algo = make_algorithm(config, env)
+    plan = make_plan(config, env)
+
+    def init(key: Array) -> TrainCarry:
+        key_learner, key_example, key_carry = jax.random.split(key, 3)
+        learner = algo.init(key_learner)
+        example = run_episodes(
+            env, algo.act, algo.init_hidden, learner.params, key_example, 1, jnp.int32(0), True
+        )
+        buffer = buffer_init(jax.tree.map(lambda x: x[0], example), config.buffer_size)
+        return TrainCarry(
+            learner=learner,
+            buffer=buffer,
+            key=key_carry,
+            t_env=jnp.int32(0),
+            episodes=jnp.int32(0),
+            updates=jnp.int32(0),
+            chunk=jnp.int32(0),
+            nan_update=jnp.int32(-1),
+        )
+
+    def step(carry: TrainCarry) -> tuple[TrainCarry, dict[str, Array]]:
+        carry, per_iteration = jax.lax.scan(
+            lambda c, _: iteration(algo, config, env, c), carry, None, length=plan.iterations
+        )
+        key, key_eval = jax.random.split(carry.key)
+        evaluation = evaluate(algo, config, env, carry.learner.params, key_eval, carry.t_env)
+        metrics = chunk_metrics(per_iteration) | evaluation
+        metrics |= {
+            "env_steps": carry.t_env,
+            "episodes": carry.episodes,
+            "updates": carry.updates,
+            "nan_update": carry.nan_update,
+        }
+        return carry.replace(key=key, chunk=carry.chunk + 1), metrics
+
+    return init, step, plan
+
+
+def iteration(
+    algo: Algorithm, config: Config, env: Env, carry: TrainCarry
+) -> tuple[TrainCarry, dict[str, Array]]:
+    """Collect ``n_envs`` episodes, learn from the replay, refresh targets."""
+    key, key_roll, key_updates = jax.random.split(carry.key, 3)
+    learner = carry.learner
+    episodes = run_episodes(
+        env, algo.act, algo.init_hidden, learner.params, key_roll, config.n_envs, carry.t_env, True
+    )
+    buffer = buffer_add(carry.buffer, episodes)
+    t_env = carry.t_env + jnp.sum(episodes.mask).astype(jnp.int32)
+    n_episodes = carry.episodes + config.n_envs
+    ready = buffer.size >= config.batch_size
+
+    def one_update(state, key):
+        learner, updates, nan_update = state
+        key_sample, key_loss = jax.random.split(key)
+        batch = buffer_sample(buffer, key_sample, config.batch_size)
+
+        def learn(learner):
+            return algo.update(learner, batch, key_loss, t_env)
+
+        def skip(learner):
+            _, shapes = jax.eval_shape(learn, learner)
+            return learner, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+        new_learner, metrics = jax.lax.cond(ready, learn, skip, learner)
+        bad = ready & ~jnp.isfinite(metrics["loss"]) & (nan_update < 0)
+        nan_update = jnp.where(bad, updates, nan_update)
+        updates = updates + ready.astype(jnp.int32)
+        return (new_learner, updates, nan_update), metrics
+
+    (learner, updates, nan_update), update_metrics = jax.lax.scan(
+        one_update,
+        (learner, carry.updates, carry.nan_update),
+        jax.random.split(key_updates, config.updates_per_iteration),
+    )
+    interval = algo.target_update_interval
+    refresh = (n_episodes // interval) > (carry.episodes // interval)
+    learner = learner.replace(
+        target_params=jax.tree.map(
+            lambda p, t: jnp.where(refresh, p, t), learner.params, learner.target_params
+        )
+    )
+    metrics = jax.tree.map(lambda x: jnp.mean(x, axis=0), update_metrics)
+    metrics |= {
+        "train_return": jnp.mean(episodes.episode_return),
+        "train_win_rate": jnp.mean(episodes.won.astype(jnp.float32)),
+        "learned": ready.astype(jnp.float32),
+    }
+    carry = carry.replace(
+        learner=learner,
+        buffer=buffer,
+        key=key,
+        t_env=t_env,
+        episodes=n_episodes,
+        updates=updates,
+        nan_update=nan_update,
+    )
+    return carry, metrics
+
+
+def chunk_metrics(per_iteration: dict[str, Array]) -> dict[str, Array]:
+    """Reduce per-iteration metrics to one value per chunk: learning metrics are averaged over
+    the iterations that learned, episode statistics over all of them."""
+    learned = per_iteration["learned"]
+    weight = learned / jnp.maximum(jnp.sum(learned), 1.0)
+    out = {}
+    for name, value in per_iteration.items():
+        if name in ("train_return", "train_win_rate", "learned"):
+            out[name] = jnp.mean(value)
+        else:
+            out[name] = jnp.sum(value * weight)
+    return out
+
+
+def evaluate(
+    algo: Algorithm, config: Config, env: Env, params, key: Array, t_env: Array
+) -> dict[str, Array]:
+    """Greedy (deterministic) episodes: mean return and win rate."""
+    episodes = run_episodes(
+        env, algo.act, algo.init_hidden, params, key, config.eval_episodes, t_env, False
+    )
+    return {
+        "eval_return": jnp.mean(episodes.episode_return),
+        "eval_win_rate": jnp.mean(episodes.won.astype(jnp.float32)),
+    }
+
+
+def env_has_win(env: Env) -> bool:
+    """Whether the env reports ``info["won"]`` (so that win rates mean something)."""
+    obs, state = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
+    del obs
+    actions = jax.eval_shape(env.sample_actions, jax.random.PRNGKey(0), state)
+    info = jax.eval_shape(env.step, jax.random.PRNGKey(0), state, actions)[4]
+    return "won" in info

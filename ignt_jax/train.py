@@ -1,0 +1,203 @@
+"""Command-line driver: ``python -m ignt_jax.train --algo ALGO --env ENV --seeds S ...``.
+
+Loops over compiled chunks (``ignt_jax.loop``) with the seeds vmapped, and between chunks logs
+metrics, draws progress, checks for NaN/inf, and checkpoints. With no arguments it runs a short
+IGNT-MAC (``vdn_ignt``) training on cooperative navigation and prints where its results are.
+
+Run directory: ``config.json``, ``metrics.csv`` / ``metrics.jsonl`` (one row per seed per
+evaluation), ``checkpoints/``, ``learning_curve.png``. ``--resume DIR`` continues an
+interrupted run from its last checkpoint, to the same final metrics as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+import envs
+from ignt_jax.checkpoint import (
+    latest_checkpoint,
+    load_metadata,
+    restore_checkpoint,
+    save_checkpoint,
+)
+from ignt_jax.config import Config, ConfigError
+from ignt_jax.loop import env_has_win, make_train, seed_keys
+from ignt_jax.metrics import MetricsWriter
+
+# The short default run (a few minutes on a 2-core CPU).
+DEFAULTS = {
+    "algo": "vdn_ignt",
+    "env": "mpe:cooperative_navigation",
+    "seeds": 2,
+    "total_steps": 20_000,
+    "eval_interval": 2_000,
+    "buffer_size": 1000,
+    "alpha_anneal_steps": 20_000,
+}
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss became NaN or inf; the message names the seed and the update."""
+
+
+def run(config: Config, out_dir: str | Path, resume: bool = False, quiet: bool = False) -> Path:
+    """Train ``config.seeds`` seeds side by side; ``-> run directory``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt_dir = out / "checkpoints"
+    env = envs.make(config.env, **config.env_params)
+    init, step, plan = make_train(config, env)
+    has_win = env_has_win(env)
+    seeds = [config.seed + k for k in range(config.seeds)]
+
+    carry = jax.jit(jax.vmap(init))(seed_keys(config))
+    start_chunk = 0
+    writer = MetricsWriter(out, step_key="chunk")
+    if resume:
+        found = latest_checkpoint(ckpt_dir)
+        if found is None:
+            raise FileNotFoundError(f"--resume {out}: no checkpoint under {ckpt_dir}")
+        saved = load_metadata(found[1])["config"]
+        if saved != json.loads(json.dumps(config.to_dict())):
+            raise ConfigError(f"--resume {out}: the config differs from the checkpointed run's")
+        carry = restore_checkpoint(found[1], carry)
+        start_chunk = found[0]
+        writer.truncate_after(start_chunk)
+    config.to_json(out / "config.json")
+
+    step_fn = jax.jit(jax.vmap(step), donate_argnums=0)
+    started = time.time()
+    for chunk in range(start_chunk, plan.n_chunks):
+        carry, metrics = step_fn(carry)
+        metrics = jax.device_get(metrics)
+        check_finite(metrics, seeds)
+        writer.write_rows(chunk_rows(metrics, seeds, chunk + 1, config.algo, has_win))
+        if (chunk + 1) % config.checkpoint_every == 0 or chunk + 1 == plan.n_chunks:
+            save_checkpoint(ckpt_dir, chunk + 1, carry, {"config": config.to_dict()})
+        if not quiet:
+            progress(chunk + 1, plan.n_chunks, metrics, time.time() - started)
+    plot(out)
+    return out
+
+
+def check_finite(metrics: dict[str, np.ndarray], seeds: list[int]) -> None:
+    """Stop the run at the first non-finite loss, naming the seed and the update."""
+    for k, update in enumerate(np.asarray(metrics["nan_update"])):
+        if update >= 0:
+            raise TrainingDiverged(f"loss became NaN/inf at seed {seeds[k]}, update {int(update)}")
+
+
+def chunk_rows(
+    metrics: dict[str, np.ndarray], seeds: list[int], chunk: int, algo: str, has_win: bool
+) -> list[dict[str, Any]]:
+    """One row per seed: identifiers first, then every scalar metric."""
+    rows = []
+    for k, seed in enumerate(seeds):
+        row: dict[str, Any] = {"algo": algo, "seed": seed, "chunk": chunk}
+        for name, value in metrics.items():
+            if not has_win and name.endswith("win_rate"):
+                continue
+            row[name] = np.asarray(value)[k].item()
+        rows.append(row)
+    return rows
+
+
+def progress(chunk: int, n_chunks: int, metrics: dict[str, np.ndarray], elapsed: float) -> None:
+    steps = int(np.max(metrics["env_steps"]))
+    ret = float(np.mean(metrics["eval_return"]))
+    bar = "#" * int(30 * chunk / n_chunks)
+    print(
+        f"[{bar:<30}] chunk {chunk}/{n_chunks}  env steps {steps}  "
+        f"eval return {ret:.2f}  ({elapsed:.0f}s)",
+        flush=True,
+    )
+
+
+def plot(out: Path) -> None:
+    from ignt_jax.plotting import plot_learning_curve
+
+    plot_learning_curve(out / "metrics.csv", out / "learning_curve.png", title=out.name)
+
+
+# ----- command line -----------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m ignt_jax.train",
+        description="Train IGNT-MAC or a baseline; every config field is a flag.",
+    )
+    parser.add_argument("--config", help="a JSON file of config fields (flags override it)")
+    parser.add_argument("--out", help="run directory (default: runs/<algo>_<env>_<time>)")
+    parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
+    parser.add_argument("--quiet", action="store_true")
+    for f in dataclasses.fields(Config):
+        flag = "--" + f.name.replace("_", "-")
+        if f.name == "env_params":
+            parser.add_argument(flag, type=json.loads, help="env parameters as JSON")
+        elif f.type == "bool":
+            parser.add_argument(flag, type=_parse_bool, metavar="{true,false}")
+        elif f.type == "int":
+            parser.add_argument(flag, type=_parse_int)
+        else:
+            parser.add_argument(flag, type={"float": float}.get(str(f.type), str))
+    return parser
+
+
+def _parse_int(text: str) -> int:
+    value = float(text)  # accepts 2e6
+    if value != int(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer")
+    return int(value)
+
+
+def _parse_bool(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes"):
+        return True
+    if text.lower() in ("0", "false", "no"):
+        return False
+    raise argparse.ArgumentTypeError(f"{text!r} is not a boolean")
+
+
+def config_from_args(args: argparse.Namespace) -> Config:
+    if args.resume:
+        base = json.loads((Path(args.resume) / "config.json").read_text())
+    elif args.config:
+        base = json.loads(Path(args.config).read_text())
+    else:
+        base = dict(DEFAULTS)
+    for f in dataclasses.fields(Config):
+        value = getattr(args, f.name)
+        if value is not None:
+            base[f.name] = value
+    return Config.from_dict(base)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        config = config_from_args(args)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    out = (
+        args.resume
+        or args.out
+        or f"runs/{config.algo}_{config.env.replace(':', '-')}_{int(time.time())}"
+    )
+    run_dir = run(config, out, resume=bool(args.resume), quiet=args.quiet)
+    print(
+        f"results: {run_dir.resolve()} (config.json, metrics.csv, learning_curve.png, checkpoints/)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
