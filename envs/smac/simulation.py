@@ -1,0 +1,288 @@
+"""One SC2-like game tick (1/16 game-s), vectorised over every unit (allies, then enemies).
+
+A tick, in order (all decisions use the positions and health at the start of the tick, so
+movement and attacks are simultaneous):
+
+1. the scripted enemy AI picks targets (:mod:`envs.smac.ai`);
+2. units with a valid target in weapon range and a ready weapon fire: every hit of the
+   volley lands at once (no damage point, projectile flight or the zealot's second-blade
+   delay); colossi also hit every hostile ground unit on a 2.8 x 0.3 strip across the
+   target; a new cooldown (plus SC2's random delay) starts; medivacs heal;
+3. damage: per hit, base + bonus vs attribute; shields absorb first (shield armor 0), the
+   rest goes to HP minus armor, never below 0.5 per hit (hits applied in attacker order);
+4. everyone else with a goal moves at its speed (straight, or along a precomputed grid path
+   on non-convex maps), sliding along unwalkable cells; overlapping units of one collision
+   layer are pushed apart (ground units, colossi and flyers are separate layers);
+5. regeneration (shields after 10 game-s without damage, zerg HP, medivac energy); deaths.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from envs.smac import units as U
+from envs.smac.maps import MAP_SIZE, MapSpec, next_hop_table, terrain
+
+Array = jax.Array
+
+TICKS_PER_STEP = 8  # SMAC's step_mul
+DT = 1.0 / 16.0  # game-s per tick
+
+ORDER_STOP, ORDER_MOVE, ORDER_ATTACK, ORDER_ATTACK_MOVE = 0, 1, 2, 3
+
+
+@struct.dataclass
+class World:
+    """Every unit's dynamic state; arrays are ``[U]`` (``pos``, ``dest``: ``[U, 2]``)."""
+
+    pos: Array
+    health: Array
+    shield: Array
+    energy: Array
+    cooldown: Array  # game-s until the weapon is ready
+    since_damage: Array  # game-s since the unit last took damage (shield regen delay)
+    order: Array  # int32, ORDER_*
+    target: Array  # int32 unit index, -1 for none
+    dest: Array  # move / attack-move destination
+    healing: Array  # bool: healed on the previous tick (no 5-energy start cost)
+
+    @property
+    def alive(self) -> Array:
+        return self.health > 0
+
+
+@dataclass(frozen=True)
+class Sim:
+    """Static (numpy) constants of one map's simulation."""
+
+    spec: MapSpec
+    roster: U.Roster
+    damage: np.ndarray  # [U, U] per-hit damage
+    can_target: np.ndarray  # [U, U]
+    can_heal: np.ndarray  # [U, U] healer -> friendly biological unit
+    grids: np.ndarray  # [3, 32, 32] walkable cells per collision layer
+    path_grid: np.ndarray  # [32, 32] SMAC's pathing grid (move availability)
+    next_hop: np.ndarray | None  # [1024, 1024] ground paths on non-convex maps
+    line_units: np.ndarray  # indices of the line-damage (colossus) units
+
+    @property
+    def n_units(self) -> int:
+        return self.roster.n_units
+
+
+def make_sim(spec: MapSpec) -> Sim:
+    roster = U.make_roster(spec.allies, spec.enemies)
+    path, cliff = terrain(spec.terrain)
+    grids = np.stack([path, cliff, np.ones_like(path)])
+    friendly = roster.is_ally[:, None] == roster.is_ally[None, :]
+    can_heal = roster.healer[:, None] & friendly & roster.biological[None, :]
+    return Sim(
+        spec=spec,
+        roster=roster,
+        damage=U.damage_per_hit(roster),
+        can_target=U.can_target(roster),
+        can_heal=can_heal,
+        grids=grids,
+        path_grid=path,
+        next_hop=None if spec.terrain != "ravine" else next_hop_table(spec.terrain),
+        line_units=np.flatnonzero(roster.line_damage),
+    )
+
+
+# ----- geometry --------------------------------------------------------------------------
+def pairwise(pos: Array, radius: Array) -> tuple[Array, Array, Array]:
+    """``(delta [U, U, 2] = pos[t] - pos[a], dist [U, U], edge [U, U])`` for rows ``a``."""
+    delta = pos[None, :, :] - pos[:, None, :]
+    dist = jnp.sqrt(jnp.sum(delta**2, -1) + 1e-12)
+    edge = dist - radius[:, None] - radius[None, :]
+    return delta, dist, edge
+
+
+def walkable(grids: Array, layer: Array, pos: Array) -> Array:
+    """``[U]`` bool: ``pos [U, 2]`` is inside the map on a cell walkable for ``layer``."""
+    cell = jnp.floor(pos).astype(jnp.int32)
+    inside = jnp.all((cell >= 0) & (cell < MAP_SIZE), -1)
+    cell = jnp.clip(cell, 0, MAP_SIZE - 1)
+    return inside & grids[layer, cell[:, 0], cell[:, 1]]
+
+
+def constrain(grids: Array, layer: Array, old: Array, new: Array) -> Array:
+    """Move ``old -> new`` but slide along (or stop at) unwalkable cells: ``[U, 2]``."""
+    x_only = jnp.stack([new[:, 0], old[:, 1]], -1)
+    y_only = jnp.stack([old[:, 0], new[:, 1]], -1)
+    ok, okx, oky = (walkable(grids, layer, p) for p in (new, x_only, y_only))
+    out = jnp.where(okx[:, None], x_only, jnp.where(oky[:, None], y_only, old))
+    return jnp.where(ok[:, None], new, out)
+
+
+def waypoints(next_hop: Array, pos: Array, goal: Array, use_path: Array) -> Array:
+    """``[U, 2]``: the centre of the next cell on the grid path to ``goal`` (or ``goal``)."""
+
+    def cell_index(p: Array) -> Array:
+        c = jnp.clip(jnp.floor(p).astype(jnp.int32), 0, MAP_SIZE - 1)
+        return c[:, 0] * MAP_SIZE + c[:, 1]
+
+    hop = next_hop[cell_index(pos), cell_index(goal)].astype(jnp.int32)
+    centre = jnp.stack([hop // MAP_SIZE, hop % MAP_SIZE], -1).astype(pos.dtype) + 0.5
+    return jnp.where((use_path & (hop >= 0))[:, None], centre, goal)
+
+
+def separate(pos: Array, radius: Array, layer: Array, alive: Array) -> Array:
+    """Push overlapping live units of the same layer apart, half the overlap each."""
+    delta, dist, _ = pairwise(pos, radius)
+    n = pos.shape[0]
+    pair = (layer[:, None] == layer[None, :]) & alive[:, None] & alive[None, :]
+    pair = pair & ~jnp.eye(n, dtype=bool)
+    overlap = jnp.where(pair, jax.nn.relu(radius[:, None] + radius[None, :] - dist), 0.0)
+    push = -jnp.sum(delta / dist[..., None] * (0.5 * overlap)[..., None], axis=1)
+    return jnp.where(alive[:, None], pos + push, pos)
+
+
+# ----- combat ----------------------------------------------------------------------------
+def line_hits(sim: Sim, pos: Array, alive: Array, target: Array, fire: Array) -> Array:
+    """``[L, U]`` bool: units on each firing colossus's beam strip (hostile, ground, alive)."""
+    rows = sim.line_units
+    r = jnp.asarray(sim.roster.radius)
+    shooter, tgt = pos[rows], pos[jnp.clip(target[rows], 0)]
+    u = tgt - shooter
+    u = u / (jnp.linalg.norm(u, axis=-1, keepdims=True) + 1e-6)
+    v = jnp.stack([-u[:, 1], u[:, 0]], -1)
+    rel = pos[None, :, :] - tgt[:, None, :]
+    along = jnp.abs(jnp.sum(rel * u[:, None, :], -1))
+    across = jnp.abs(jnp.sum(rel * v[:, None, :], -1))
+    on_strip = (across <= U.LINE_HALF_WIDTH + r[None, :]) & (
+        along <= U.LINE_HALF_DEPTH + r[None, :]
+    )
+    ok = jnp.asarray(sim.can_target[rows] & ~sim.roster.is_air[None, :]) & alive[None, :]
+    return on_strip & ok & fire[rows][:, None]
+
+
+def apply_damage(
+    health: Array, shield: Array, armor: Array, hits: Array, dmg: Array
+) -> tuple[Array, Array, Array]:
+    """Apply simultaneous volleys. ``hits [A, T]`` (0, 1 or 2 hits of ``dmg [A, T]`` each).
+
+    Per hit, shields absorb first; the rest hits HP minus the target's armor, at least
+    ``min(rest, 0.5)``. Hits on one target are taken in attacker order (a cumulative sum
+    over attackers gives each volley the shield left by the earlier ones).
+    Returns ``(health [T], shield [T], damaged [T] bool)``.
+    """
+    raw = hits * dmg
+    before = jnp.cumsum(raw, axis=0) - raw
+    s0 = jax.nn.relu(shield[None, :] - before)
+
+    def one_hit(s: Array, active: Array) -> tuple[Array, Array]:
+        absorbed = jnp.where(active, jnp.minimum(s, dmg), 0.0)
+        rest = jnp.where(active, dmg - absorbed, 0.0)
+        to_hp = jnp.where(
+            rest > 0, jnp.maximum(rest - armor[None, :], jnp.minimum(rest, U.ARMOR_FLOOR)), 0.0
+        )
+        return s - absorbed, to_hp
+
+    s1, hp1 = one_hit(s0, hits >= 1)
+    _, hp2 = one_hit(s1, hits >= 2)
+    shield_loss = jnp.minimum(shield, jnp.sum(raw, 0))
+    hp_loss = jnp.sum(hp1 + hp2, 0)
+    damaged = jnp.any(hits > 0, axis=0)
+    return jax.nn.relu(health - hp_loss), shield - shield_loss, damaged
+
+
+# ----- the tick --------------------------------------------------------------------------
+def tick(sim: Sim, w: World, jitter: Array) -> World:
+    """Advance the world by one game tick. ``jitter [U]``: this step's cooldown delays."""
+    from envs.smac.ai import enemy_orders  # ai builds on the geometry above
+
+    ro = sim.roster
+    radius = jnp.asarray(ro.radius)
+    layer = jnp.asarray(ro.layer)
+    grids = jnp.asarray(sim.grids)
+    healer = jnp.asarray(ro.healer)
+    n = sim.n_units
+    alive = w.alive
+    _, _, edge = pairwise(w.pos, radius)
+
+    target, dest = enemy_orders(sim, w, edge)
+    t_idx = jnp.clip(target, 0)
+    rows = jnp.arange(n)
+    has_t = (target >= 0) & alive & alive[t_idx]
+    valid_attack = has_t & jnp.asarray(sim.can_target)[rows, t_idx]
+    valid_heal = has_t & jnp.asarray(sim.can_heal)[rows, t_idx]
+    valid = valid_attack | valid_heal
+    reach = jnp.where(healer, U.HEAL_RANGE, jnp.asarray(ro.range))
+    t_edge = edge[rows, t_idx]
+    in_reach = t_edge <= reach
+
+    # Fire and heal (from the positions at the start of the tick).
+    fire = valid_attack & in_reach & (w.cooldown <= 0)
+    hits = jax.nn.one_hot(t_idx, n, dtype=jnp.float32) * (fire * jnp.asarray(ro.hits))[:, None]
+    if len(sim.line_units):
+        strip = line_hits(sim, w.pos, alive, target, fire)
+        beam = strip * jnp.asarray(ro.hits)[sim.line_units][:, None]
+        hits = hits.at[sim.line_units].set(jnp.maximum(hits[sim.line_units], beam))
+    health, shield, damaged = apply_damage(
+        w.health, w.shield, jnp.asarray(ro.armor), hits, jnp.asarray(sim.damage)
+    )
+    max_hp = jnp.asarray(ro.health)
+    heal_ok = valid_heal & in_reach & (w.health[t_idx] < max_hp[t_idx]) & (w.energy > 0)
+    heal_ok = heal_ok & (w.healing | (w.energy >= U.HEAL_START_ENERGY))
+    heal = jnp.where(
+        heal_ok,
+        jnp.minimum(
+            jnp.minimum(U.HEAL_RATE * DT, w.energy * U.HEAL_HP_PER_ENERGY),
+            max_hp[t_idx] - w.health[t_idx],
+        ),
+        0.0,
+    )
+    energy = w.energy - heal / U.HEAL_HP_PER_ENERGY
+    health = health + jnp.sum(jax.nn.one_hot(t_idx, n) * heal[:, None], 0)
+    cooldown = jnp.where(fire, jnp.asarray(ro.cooldown) + jitter, jnp.maximum(w.cooldown - DT, 0.0))
+
+    # Movement: chase a target out of reach, or go to the destination.
+    chase = valid & ~in_reach
+    goes = (w.order == ORDER_MOVE) | (w.order == ORDER_ATTACK_MOVE)
+    moving = alive & (chase | (goes & ~valid))
+    goal = jnp.where(chase[:, None], w.pos[t_idx], dest)
+    remaining = jnp.where(chase, t_edge - reach + 0.05, jnp.linalg.norm(dest - w.pos, axis=-1))
+    if sim.next_hop is not None:
+        use_path = jnp.asarray(ro.layer == U.GROUND)
+        goal = waypoints(jnp.asarray(sim.next_hop), w.pos, goal, use_path)
+    heading = goal - w.pos
+    heading = heading / (jnp.linalg.norm(heading, axis=-1, keepdims=True) + 1e-6)
+    step = jnp.clip(remaining, 0.0, jnp.asarray(ro.speed) * DT)
+    new_pos = w.pos + heading * jnp.where(moving, step, 0.0)[:, None]
+    pos = constrain(grids, layer, w.pos, new_pos)
+    pushed = separate(pos, radius, layer, alive)
+    pos = jnp.where(walkable(grids, layer, pushed)[:, None], pushed, pos)
+
+    # Regeneration and deaths.
+    since = jnp.where(damaged, 0.0, w.since_damage + DT)
+    max_sh = jnp.asarray(ro.shield)
+    regen = since >= U.SHIELD_REGEN_DELAY
+    shield = jnp.where(regen, jnp.minimum(shield + U.SHIELD_REGEN_RATE * DT, max_sh), shield)
+    health = jnp.minimum(health + jnp.asarray(ro.hp_regen) * DT * (health > 0), max_hp)
+    energy = jnp.where(healer, jnp.minimum(energy + U.ENERGY_REGEN * DT, U.ENERGY_MAX), energy)
+    dead = health <= 0
+    return World(
+        pos=pos,
+        health=jnp.where(dead, 0.0, health),
+        shield=jnp.where(dead, 0.0, shield),
+        energy=energy,
+        cooldown=cooldown,
+        since_damage=since,
+        order=w.order,
+        target=jnp.where(dead, -1, target),
+        dest=dest,
+        healing=heal_ok,
+    )
+
+
+def run_step(sim: Sim, w: World, key: Array) -> World:
+    """Advance the world by one agent step (``TICKS_PER_STEP`` ticks)."""
+    lo, hi = U.COOLDOWN_JITTER
+    jitter = jax.random.uniform(key, (sim.n_units,), minval=lo, maxval=hi)
+    return jax.lax.fori_loop(0, TICKS_PER_STEP, lambda _, x: tick(sim, x, jitter), w)
