@@ -45,7 +45,7 @@ def test_bad_values_name_the_field(field, value, phrase):
 
 
 def test_unknown_field_lists_valid_ones():
-    with pytest.raises(ConfigError, match="unknown config field.*learning_rate.*valid fields"):
+    with pytest.raises(ConfigError, match=r"unknown config field.*learning_rate.*valid fields"):
         Config.from_dict({"learning_rate": 1e-3})
 
 
