@@ -32,6 +32,7 @@ from ignt_jax.checkpoint import (
 from ignt_jax.config import Config, ConfigError
 from ignt_jax.loop import env_has_win, make_train, seed_keys
 from ignt_jax.metrics import MetricsWriter
+from ignt_jax.sweep import seed_sharding, shard_seeds
 
 # The short default run (a few minutes on a 2-core CPU).
 DEFAULTS = {
@@ -59,7 +60,8 @@ def run(config: Config, out_dir: str | Path, resume: bool = False, quiet: bool =
     has_win = env_has_win(env)
     seeds = [config.seed + k for k in range(config.seeds)]
 
-    carry = jax.jit(jax.vmap(init))(seed_keys(config))
+    sharding = seed_sharding(config.seeds)
+    carry = shard_seeds(jax.jit(jax.vmap(init))(seed_keys(config)), sharding)
     start_chunk = 0
     writer = MetricsWriter(out, step_key="chunk")
     if resume:
@@ -69,7 +71,7 @@ def run(config: Config, out_dir: str | Path, resume: bool = False, quiet: bool =
         saved = load_metadata(found[1])["config"]
         if saved != json.loads(json.dumps(config.to_dict())):
             raise ConfigError(f"--resume {out}: the config differs from the checkpointed run's")
-        carry = restore_checkpoint(found[1], carry)
+        carry = shard_seeds(restore_checkpoint(found[1], carry), sharding)
         start_chunk = found[0]
         writer.truncate_after(start_chunk)
     config.to_json(out / "config.json")
