@@ -1,0 +1,196 @@
+"""The Individual-Global Normalized Transformation (IGNT), paper Definition 2 / Eq. 8.
+
+A joint action ``u = [u_1; ...; u_N]`` (``u_i`` in ``R^d``) is mapped to ``ũ = F(u)`` by a
+sequence of bijections ``f_1 ... f_N`` (repeated over ``passes`` passes). Bijection ``f_i``
+changes slot ``i`` only::
+
+    c_i = [ũ_1 .. ũ_{i-1}, u_{i+1} .. u_N]        # the other slots as they are now (‖ cond)
+    s_i = g_i(c_i) - mean(g_i(c_i))                # Eq. 8: the mean is log F_i, the normaliser
+    t_i = h_i(c_i)
+    ũ_i = u_i ⊙ exp(s_i) + t_i                     # Eq. 8
+
+Each bijection is triangular with diagonal ``exp(s_i)`` on slot ``i`` and ones elsewhere, so its
+Jacobian determinant is ``exp(Σ s_i) = 1`` exactly (Theorem 1, Proposition 1) whatever ``g_i``,
+``h_i`` and the optional global-state conditioning ``cond`` are: ``π_jt(ũ|τ) = Π_i π_i(u_i|τ_i)``
+(Eq. 5). ``log_det`` is still computed honestly as ``Σ s_i`` (0 up to float rounding), so callers
+can assert it. With ``d = 1`` the scale is ``exp(0) = 1`` and the layer is a pure shift.
+
+``g_i`` and ``h_i`` are separate MLPs per (pass, agent): ``in -> hidden -> hidden -> d`` with
+tanh. Their weights are stacked (``[passes, N, 2, ...]``, the axis of size 2 being ``g`` / ``h``)
+and the sequence of bijections runs under one ``lax.scan``, so compile time does not grow with
+``N * passes``. Initialisation: hidden layers LeCun-normal, the **output layers zero**, so ``F``
+starts as the exact identity (the X+IGNT critic starts equal to X's) and training moves it away;
+gradients reach the output layers at once (as in Glow's / RealNVP's zero-initialised couplings).
+For the paper's "wider than their input" choose ``hidden >= (N - 1) * d + cond_dim``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+Array = jax.Array
+
+ORDERS = ("forward", "reverse", "alternate")
+
+
+def agent_sequence(n_agents: int, passes: int, order: str) -> tuple[np.ndarray, np.ndarray]:
+    """The bijections in application order: ``(pass_index [P*N], agent_index [P*N])``.
+
+    ``forward``: agents ``0..N-1`` in every pass; ``reverse``: ``N-1..0``; ``alternate``:
+    forward on even passes, reverse on odd ones.
+    """
+    if order not in ORDERS:
+        raise ValueError(f"IGNT order must be one of {ORDERS}, got {order!r}")
+    if n_agents < 1 or passes < 1:
+        raise ValueError(f"IGNT needs n_agents >= 1 and passes >= 1, got {n_agents}, {passes}")
+    fwd = np.arange(n_agents)
+    seqs = []
+    for p in range(passes):
+        rev = order == "reverse" or (order == "alternate" and p % 2 == 1)
+        seqs.append(fwd[::-1] if rev else fwd)
+    agents = np.concatenate(seqs).astype(np.int32)
+    pass_idx = np.repeat(np.arange(passes), n_agents).astype(np.int32)
+    return pass_idx, agents
+
+
+def others_index(n_agents: int) -> np.ndarray:
+    """``[N, N-1]``: row ``i`` lists the slots other than ``i`` (the inputs of ``f_i``)."""
+    return np.array(
+        [[j for j in range(n_agents) if j != i] for i in range(n_agents)], dtype=np.int32
+    ).reshape(n_agents, n_agents - 1)
+
+
+def _mlp_pair(w: dict[str, Array], x: Array) -> tuple[Array, Array]:
+    """``g(x), h(x)`` for one bijection: ``x [..., in] -> ([..., d], [..., d])``."""
+    z = jnp.tanh(jnp.einsum("...i,kih->...kh", x, w["w1"]) + w["b1"])
+    z = jnp.tanh(jnp.einsum("...ki,kih->...kh", z, w["w2"]) + w["b2"])
+    out = jnp.einsum("...ki,kid->...kd", z, w["w3"]) + w["b3"]  # [..., 2, d]
+    return out[..., 0, :], out[..., 1, :]
+
+
+def _context(u: Array, others: Array, cond: Array | None) -> Array:
+    """``c_i``: the other slots of ``u [..., N, d]`` flattened, then ``cond``: ``[..., in]``."""
+    c = jnp.take(u, others, axis=-2)
+    c = c.reshape(*u.shape[:-2], c.shape[-2] * c.shape[-1])
+    return c if cond is None else jnp.concatenate([c, cond], axis=-1)
+
+
+def _scale_shift(w: dict[str, Array], c: Array) -> tuple[Array, Array]:
+    """Eq. 8: ``s = g(c) - mean(g(c))`` (so ``Σ s = 0``, det 1) and ``t = h(c)``."""
+    g, t = _mlp_pair(w, c)
+    return g - jnp.mean(g, axis=-1, keepdims=True), t
+
+
+def _flow(
+    weights: dict[str, Array],
+    agents: Array,
+    others: np.ndarray,
+    u: Array,
+    cond: Array | None,
+    reverse: bool,
+) -> tuple[Array, Array]:
+    """Run the bijections (``reverse=True``: their inverses, last first); ``-> (u', log_det)``."""
+    axis = u.ndim - 2
+    others = jnp.asarray(others)
+
+    def body(carry, xs):
+        v, log_det = carry
+        w, i = xs
+        s, t = _scale_shift(w, _context(v, others[i], cond))
+        vi = jax.lax.dynamic_index_in_dim(v, i, axis, keepdims=False)
+        if reverse:
+            new, ld = (vi - t) * jnp.exp(-s), -jnp.sum(s, axis=-1)
+        else:
+            new, ld = vi * jnp.exp(s) + t, jnp.sum(s, axis=-1)
+        v = jax.lax.dynamic_update_index_in_dim(v, new.astype(v.dtype), i, axis)
+        return (v, log_det + ld), None
+
+    log_det0 = jnp.zeros(u.shape[:-2], u.dtype)
+    (u, log_det), _ = jax.lax.scan(body, (u, log_det0), (weights, agents), reverse=reverse)
+    return u, log_det
+
+
+class IGNT(nn.Module):
+    """IGNT transform ``F``: ``u [..., N, d] -> (ũ [..., N, d], log_det [...])`` (Eq. 8).
+
+    ``cond [..., cond_dim]`` (optional, e.g. the global state) is appended to every ``c_i``;
+    a module initialised with ``cond`` must be applied with a ``cond`` of the same width.
+    ``identity=True`` is the ablation: ``(u, 0)`` and no parameters. Use ``inverse`` through
+    ``module.apply(params, ũ, cond, method=IGNT.inverse)``.
+    """
+
+    n_agents: int
+    action_dim: int
+    passes: int = 1
+    hidden: int = 64
+    order: str = "forward"
+    identity: bool = False
+
+    @nn.compact
+    def _weights(self, cond_dim: int) -> dict[str, Array]:
+        """The stacked weights ``[P, N, 2(g/h), ...]``, gathered into application order."""
+        n, d, p, hdim = self.n_agents, self.action_dim, self.passes, self.hidden
+        in_dim = (n - 1) * d + cond_dim
+        lead = (p, n, 2)
+        dense = nn.initializers.variance_scaling(
+            1.0, "fan_in", "truncated_normal", in_axis=-2, out_axis=-1, batch_axis=(0, 1, 2)
+        )
+        zeros = nn.initializers.zeros
+        w = {
+            "w1": self.param("w1", dense, (*lead, in_dim, hdim)),
+            "b1": self.param("b1", zeros, (*lead, hdim)),
+            "w2": self.param("w2", dense, (*lead, hdim, hdim)),
+            "b2": self.param("b2", zeros, (*lead, hdim)),
+            "w3": self.param("w3", zeros, (*lead, hdim, d)),  # zero: F starts as identity
+            "b3": self.param("b3", zeros, (*lead, d)),
+        }
+        pass_idx, agents = agent_sequence(n, p, self.order)
+        return jax.tree.map(lambda a: a[pass_idx, agents], w)
+
+    def _check(self, u: Array, cond: Array | None) -> tuple[Array, Array | None]:
+        agent_sequence(self.n_agents, self.passes, self.order)  # validates order / sizes
+        u = jnp.asarray(u)
+        if u.shape[-2:] != (self.n_agents, self.action_dim):
+            raise ValueError(
+                f"IGNT expects u [..., {self.n_agents}, {self.action_dim}], got {u.shape}"
+            )
+        if not jnp.issubdtype(u.dtype, jnp.floating):
+            u = u.astype(jnp.float32)
+        if cond is not None:
+            cond = jnp.asarray(cond, u.dtype)
+            cond = jnp.broadcast_to(cond, (*u.shape[:-2], cond.shape[-1]))
+        return u, cond
+
+    def __call__(self, u: Array, cond: Array | None = None) -> tuple[Array, Array]:
+        """``F(u)``: ``-> (ũ [..., N, d], log_det [...])``; ``log_det`` is 0 up to rounding."""
+        u, cond = self._check(u, cond)
+        if self.identity:
+            return u, jnp.zeros(u.shape[:-2], u.dtype)
+        weights = self._weights(0 if cond is None else cond.shape[-1])
+        _, agents = agent_sequence(self.n_agents, self.passes, self.order)
+        return _flow(weights, agents, others_index(self.n_agents), u, cond, reverse=False)
+
+    def inverse(self, u_tilde: Array, cond: Array | None = None) -> Array:
+        """``F^{-1}(ũ)``: ``[..., N, d] -> [..., N, d]``."""
+        u_tilde, cond = self._check(u_tilde, cond)
+        if self.identity:
+            return u_tilde
+        weights = self._weights(0 if cond is None else cond.shape[-1])
+        _, agents = agent_sequence(self.n_agents, self.passes, self.order)
+        u, _ = _flow(weights, agents, others_index(self.n_agents), u_tilde, cond, reverse=True)
+        return u
+
+
+def forward(params: Any, module: IGNT, u: Array, cond: Array | None = None) -> tuple[Array, Array]:
+    """``module.apply(params, u, cond)``: ``-> (ũ, log_det)`` (DESIGN.md section 4)."""
+    return module.apply(params, u, cond)
+
+
+def inverse(params: Any, module: IGNT, u_tilde: Array, cond: Array | None = None) -> Array:
+    """``module.apply(params, ũ, cond, method=IGNT.inverse)``: ``-> u``."""
+    return module.apply(params, u_tilde, cond, method=IGNT.inverse)

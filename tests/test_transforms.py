@@ -1,0 +1,226 @@
+"""Contract tests for the IGNT transform (DESIGN.md section 4, paper Eq. 8)."""
+
+import distrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ignt_jax import transforms
+from ignt_jax.transforms import IGNT
+
+CASES = [
+    # n_agents, action_dim, passes, order, cond_dim
+    (2, 2, 1, "forward", 0),
+    (3, 2, 2, "alternate", 0),
+    (3, 3, 2, "reverse", 4),
+    (4, 1, 1, "forward", 2),
+    (1, 2, 2, "alternate", 3),
+    (5, 2, 3, "alternate", 2),
+]
+
+
+def _random_params(module, seed, u, cond, scale=1.0):
+    """Random weights of the module's shapes, drawn with numpy: the real init has zero output
+    layers (F starts as the identity), and numpy keeps the tests free of PRNG compiles."""
+    shapes = jax.eval_shape(module.init, jax.random.key(0), u, cond)
+    rng = np.random.default_rng(seed)
+
+    def draw(leaf):
+        fan_in = leaf.shape[-2] if len(leaf.shape) == 5 else 1
+        std = scale * 0.3 / np.sqrt(max(fan_in, 1))
+        return jnp.asarray(std * rng.standard_normal(leaf.shape), jnp.float32)
+
+    return jax.tree.map(draw, shapes)
+
+
+def _normal(seed, shape):
+    return jnp.asarray(np.random.default_rng(seed).standard_normal(shape), jnp.float32)
+
+
+def _setup(n, d, passes, order, cond_dim, batch=(), seed=0, hidden=16):
+    module = IGNT(n_agents=n, action_dim=d, passes=passes, hidden=hidden, order=order)
+    u = _normal(seed, (*batch, n, d))
+    cond = _normal(seed + 100, (*batch, cond_dim)) if cond_dim else None
+    params = _random_params(module, seed + 200, u, cond)
+    return module, params, u, cond
+
+
+@pytest.mark.parametrize("n,d,passes,order,cond_dim", CASES)
+def test_jacobian_determinant_is_one(n, d, passes, order, cond_dim):
+    module, params, u, cond = _setup(n, d, passes, order, cond_dim, seed=n + d)
+
+    def flat(x):
+        ut, _ = module.apply(params, x.reshape(n, d), cond)
+        return ut.reshape(-1)
+
+    jac = jax.jit(jax.jacfwd(flat))(u.reshape(-1))
+    sign, logabsdet = jnp.linalg.slogdet(jac)
+    assert abs(float(logabsdet)) < 1e-4
+    assert float(sign) == 1.0
+    # The transform is not trivially the identity under random parameters.
+    assert float(jnp.abs(jac - jnp.eye(n * d)).max()) > 1e-2
+
+
+@pytest.mark.parametrize("n,d,passes,order,cond_dim", CASES)
+def test_inverse_roundtrip_and_log_det(n, d, passes, order, cond_dim):
+    module, params, u, cond = _setup(n, d, passes, order, cond_dim, batch=(7, 3))
+
+    @jax.jit
+    def run(params, u, cond):
+        ut, log_det = module.apply(params, u, cond)
+        back = module.apply(params, ut, cond, method=IGNT.inverse)
+        # forward(inverse(x)) == x as well, through the module-level helpers
+        again, _ = transforms.forward(
+            params, module, transforms.inverse(params, module, u, cond), cond
+        )
+        return ut, log_det, back, again
+
+    ut, log_det, back, again = run(params, u, cond)
+    assert ut.shape == u.shape and log_det.shape == (7, 3)
+    assert float(jnp.abs(log_det).max()) < 1e-5
+    np.testing.assert_allclose(back, u, atol=1e-4)
+    np.testing.assert_allclose(again, u, atol=1e-4)
+
+
+def _np_mlp(w, x):
+    z = np.tanh(np.einsum("i,kih->kh", x, w["w1"]) + w["b1"])
+    z = np.tanh(np.einsum("ki,kih->kh", z, w["w2"]) + w["b2"])
+    out = np.einsum("ki,kid->kd", z, w["w3"]) + w["b3"]
+    return out[0], out[1]
+
+
+@pytest.mark.parametrize("order", ["forward", "reverse", "alternate"])
+def test_matches_eq8_by_hand(order):
+    """Recompute F with numpy from Eq. 8, including the context c_i and the agent order."""
+    n, d, passes, cond_dim = 3, 2, 2, 2
+    module, params, u, cond = _setup(n, d, passes, order, cond_dim)
+    ut, _ = module.apply(params, u, cond)
+    w = jax.tree.map(np.asarray, params["params"])
+    v = np.array(u, np.float64)
+    for p in range(passes):
+        rev = order == "reverse" or (order == "alternate" and p == 1)
+        for i in reversed(range(n)) if rev else range(n):
+            c = np.concatenate([v[[j for j in range(n) if j != i]].reshape(-1), np.asarray(cond)])
+            g, t = _np_mlp({k: a[p, i] for k, a in w.items()}, c)
+            s = g - g.mean()
+            v[i] = v[i] * np.exp(s) + t
+    np.testing.assert_allclose(ut, v, rtol=1e-4, atol=1e-5)
+
+
+def test_action_dim_one_is_a_pure_shift():
+    """d = 1: s = g - mean(g) = 0, so every bijection is ũ_i = u_i + h_i(c_i)."""
+    u, cond = _normal(0, (4, 3, 1)), _normal(1, (4, 2))
+    module = IGNT(3, 1, passes=1, hidden=16)
+    params = _random_params(module, 5, u, cond)
+    ut, log_det = module.apply(params, u, cond)
+    # the first bijection of a forward pass: c_0 = [u_1, u_2, cond]
+    w0 = jax.tree.map(lambda a: a[0, 0], params["params"])
+    c0 = jnp.concatenate([u[:, 1:].reshape(4, -1), cond], axis=-1)
+    s0, t0 = transforms._scale_shift(w0, c0)
+    assert float(jnp.abs(s0).max()) == 0.0
+    assert float(jnp.abs(t0).max()) > 1e-3
+    np.testing.assert_allclose(ut[:, 0], u[:, 0] + t0, rtol=1e-6, atol=1e-6)
+    assert float(jnp.abs(log_det).max()) == 0.0
+
+
+def test_log_density_preserved_under_sampling():
+    """A Gaussian sample pushed through F: log p_ũ(ũ) (change of variables) = Σ_i log π_i(u_i)."""
+    n, d = 3, 2
+    module, params, _, cond = _setup(n, d, 2, "alternate", 3)
+    base = distrax.MultivariateNormalDiag(jnp.zeros(d), jnp.full(d, 0.7))
+    u = 0.7 * _normal(11, (64, n, d))  # a sample of the product of the individual densities
+    ut, log_det = module.apply(params, u, cond)
+
+    def inv_flat(x):
+        return module.apply(params, x.reshape(n, d), cond, method=IGNT.inverse).reshape(-1)
+
+    # density of ũ = p_u(F^{-1}(ũ)) |det dF^{-1}/dũ|
+    jac = jax.jit(jax.vmap(jax.jacfwd(inv_flat)))(ut.reshape(64, -1))
+    log_abs_det_inv = jnp.linalg.slogdet(jac)[1]
+    u_back = jax.jit(jax.vmap(inv_flat))(ut.reshape(64, -1)).reshape(64, n, d)
+    log_p_ut = base.log_prob(u_back).sum(-1) + log_abs_det_inv
+    log_p_u = base.log_prob(u).sum(-1)  # product of the individual densities
+    np.testing.assert_allclose(log_p_ut, log_p_u, atol=2e-4)
+    assert float(jnp.abs(log_det).max()) < 1e-5  # so log π_jt(ũ) = Σ_i log π_i(u_i) - log_det
+    # and the samples really moved
+    assert float(jnp.abs(ut - u).mean()) > 1e-2
+
+
+def test_volume_preserved_monte_carlo():
+    """A small cube's image has the cube's volume (finite differences, no autodiff)."""
+    n, d = 2, 2
+    module, params, _, _ = _setup(n, d, 1, "forward", 0, seed=3)
+    # Small cube around a point: its image's volume ~ |det J| * eps^4.
+    x0 = jnp.array([[0.3, -0.2], [0.5, 0.1]])
+    eps = 1e-2
+    corners = jnp.asarray(np.indices((2,) * 4).reshape(4, -1).T * eps, jnp.float32)
+    pts = x0.reshape(-1) + corners
+    img = jax.vmap(lambda x: module.apply(params, x.reshape(n, d))[0].reshape(-1))(pts)
+    edges = np.asarray(img, np.float64)[[8, 4, 2, 1]] - np.asarray(img[0], np.float64)
+    vol = abs(float(np.linalg.det(edges)))
+    assert abs(vol / eps**4 - 1.0) < 5e-2
+
+
+def test_init_is_identity_and_trainable():
+    """The real init (vmapped over a seed axis): F starts as the exact identity, the seeds
+    differ, and the zero output layers get non-zero gradients, so F can leave the identity."""
+    n, d = 4, 3
+    module = IGNT(n, d, passes=2, hidden=8, order="alternate")
+    u, cond = _normal(0, (5, n, d)), _normal(1, (5, 2))
+
+    def loss(p, x):
+        y, _ = module.apply(p, x, cond)
+        return jnp.sum(jnp.sin(y))
+
+    @jax.jit
+    def seeds(keys):
+        many = jax.vmap(lambda k: module.init(k, u, cond))(keys)
+        out, log_det = jax.vmap(lambda p: module.apply(p, u, cond))(many)
+        return many, out, log_det, jax.vmap(jax.grad(loss), in_axes=(0, None))(many, u)
+
+    many, out, log_det, grads = seeds(jax.random.split(jax.random.key(3), 2))
+    np.testing.assert_array_equal(out, jnp.broadcast_to(u, (2, *u.shape)))
+    np.testing.assert_array_equal(log_det, jnp.zeros((2, 5)))
+    assert float(jnp.abs(many["params"]["w1"][0] - many["params"]["w1"][1]).max()) > 0
+    assert float(jnp.abs(grads["params"]["w3"][0]).sum()) > 0
+
+
+def test_jit_vmap_grad():
+    n, d = 3, 2
+    module, params, u, cond = _setup(n, d, 2, "alternate", 2, batch=(6,))
+    ut, ld = jax.jit(module.apply)(params, u, cond)
+    ut2, ld2 = jax.jit(jax.vmap(lambda x, c: module.apply(params, x, c)))(u, cond)
+    np.testing.assert_allclose(ut, ut2, atol=1e-5)
+    np.testing.assert_allclose(ld, ld2, atol=1e-5)
+
+    def loss(p, x):
+        y, _ = module.apply(p, x, cond)
+        return jnp.sum(jnp.sin(y))
+
+    gp, gu = jax.jit(jax.grad(loss, argnums=(0, 1)))(params, u)
+    assert gu.shape == u.shape and bool(jnp.all(jnp.isfinite(gu)))
+    assert all(float(jnp.abs(g).sum()) > 0 for g in jax.tree.leaves(gp))
+    # the gradient w.r.t. u matches a finite difference
+    eps, du = 1e-3, _normal(7, u.shape)
+    fd = (loss(params, u + eps * du) - loss(params, u - eps * du)) / (2 * eps)
+    np.testing.assert_allclose(float(jnp.sum(gu * du)), float(fd), rtol=2e-2, atol=1e-3)
+
+
+def test_identity_variant():
+    module = IGNT(3, 2, identity=True)
+    u = _normal(0, (4, 3, 2))
+    params = module.init(jax.random.key(1), u)
+    assert jax.tree.leaves(params) == []
+    ut, log_det = module.apply(params, u, jnp.ones((4, 5)))
+    np.testing.assert_array_equal(ut, u)
+    np.testing.assert_array_equal(log_det, jnp.zeros(4))
+    np.testing.assert_array_equal(module.apply(params, u, method=IGNT.inverse), u)
+
+
+def test_bad_arguments():
+    u = jnp.zeros((3, 2))
+    with pytest.raises(ValueError, match="order"):
+        IGNT(3, 2, order="sideways").init(jax.random.key(0), u)
+    with pytest.raises(ValueError, match="expects"):
+        IGNT(3, 2).init(jax.random.key(0), jnp.zeros((2, 2)))
