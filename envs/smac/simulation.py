@@ -239,6 +239,7 @@ def tick(sim: Sim, w: World, jitter: Array) -> World:
         0.0,
     )
     energy = w.energy - heal / U.HEAL_HP_PER_ENERGY
+    dead = health <= 0  # killed this tick: no heal or regeneration brings it back
     health = health + jnp.sum(jax.nn.one_hot(t_idx, n) * heal[:, None], 0)
     cooldown = jnp.where(fire, jnp.asarray(ro.cooldown) + jitter, jnp.maximum(w.cooldown - DT, 0.0))
 
@@ -264,9 +265,8 @@ def tick(sim: Sim, w: World, jitter: Array) -> World:
     max_sh = jnp.asarray(ro.shield)
     regen = since >= U.SHIELD_REGEN_DELAY
     shield = jnp.where(regen, jnp.minimum(shield + U.SHIELD_REGEN_RATE * DT, max_sh), shield)
-    health = jnp.minimum(health + jnp.asarray(ro.hp_regen) * DT * (health > 0), max_hp)
+    health = jnp.minimum(health + jnp.asarray(ro.hp_regen) * DT, max_hp)
     energy = jnp.where(healer, jnp.minimum(energy + U.ENERGY_REGEN * DT, U.ENERGY_MAX), energy)
-    dead = health <= 0
     return World(
         pos=pos,
         health=jnp.where(dead, 0.0, health),
