@@ -1,0 +1,235 @@
+"""Value mixers (VDN, QMIX, QTRAN-base, FOP), QTRAN's losses and the soft value (DESIGN.md 5).
+
+Every module broadcasts over any leading batch dims ``...`` (time, batch, seeds), so that one
+call mixes a whole ``[T, B, ...]`` batch. Individual utilities enter as ``qs [..., N]``; in the
+X+IGNT variants they are the utilities at the *transformed* actions ``Q_i(τ_i, ũ_i)``, and the
+action inputs of QTRAN / FOP are then the transformed action vectors ``ũ`` instead of one-hots.
+
+References matched (layer sizes, activations, stop-gradients):
+  * QMIX: PyMARL ``src/modules/mixers/qmix.py`` (``hypernet_layers`` 1 or 2).
+  * QTRAN-base: PyMARL ``src/modules/mixers/qtran.py`` (arch ``qtran_paper``, network size
+    ``small``) and ``src/learners/qtran_learner.py`` (the three losses).
+  * FOP: the FOP release (github.com/liyheng/FOP, ``src/modules/mixers/fop.py`` at its last
+    commit, and ``src/learners/fop_learner.py`` for the soft values).
+"""
+
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+Array = jax.Array
+
+
+def masked_mean(x: Array, mask: Array) -> Array:
+    """``Σ mask·x / Σ mask`` (PyMARL's masked average); an all-padded batch gives 0, not NaN."""
+    x = jnp.asarray(x)
+    mask = jnp.asarray(mask, x.dtype)
+    return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
+
+
+class VDNMixer(nn.Module):
+    """VDN: ``Q_tot = Σ_i Q_i``; ``qs [..., N]``, ``state`` ignored ``-> [...]``."""
+
+    @nn.compact
+    def __call__(self, qs: Array, state: Array | None = None) -> Array:
+        del state
+        return jnp.sum(qs, axis=-1)
+
+
+class QMixer(nn.Module):
+    """QMIX (PyMARL): a monotonic mixing network whose weights come from hypernetworks of ``s``.
+
+    ``hidden = elu(qs · |W1(s)| + b1(s))``, ``Q_tot = hidden · |W_final(s)| + V(s)`` with
+    ``W1, W_final``: ``Dense(hypernet_embed) → ReLU → Dense`` (``hypernet_layers=2``) or one
+    ``Dense`` (``hypernet_layers=1``), ``b1``: one ``Dense``, ``V``: ``Dense(embed) → ReLU →
+    Dense(1)``. ``|·|`` makes ``∂Q_tot/∂Q_i ≥ 0`` (monotonicity, the IGM sufficient condition).
+    ``qs [..., N]``, ``state [..., S] -> [...]``.
+    """
+
+    n_agents: int
+    embed_dim: int = 32
+    hypernet_layers: int = 2
+    hypernet_embed: int = 64
+
+    def _hypernet(self, state: Array, out: int, name: str) -> Array:
+        if self.hypernet_layers == 1:
+            return nn.Dense(out, name=name)(state)
+        if self.hypernet_layers == 2:
+            h = nn.relu(nn.Dense(self.hypernet_embed, name=f"{name}_0")(state))
+            return nn.Dense(out, name=f"{name}_1")(h)
+        raise ValueError(f"QMixer: hypernet_layers must be 1 or 2, got {self.hypernet_layers}")
+
+    @nn.compact
+    def __call__(self, qs: Array, state: Array) -> Array:
+        n, e = self.n_agents, self.embed_dim
+        if qs.shape[-1] != n:
+            raise ValueError(f"QMixer expects qs [..., {n}], got {qs.shape}")
+        state = jnp.broadcast_to(state, (*qs.shape[:-1], state.shape[-1]))
+        w1 = jnp.abs(self._hypernet(state, n * e, "hyper_w_1")).reshape(*qs.shape[:-1], n, e)
+        b1 = nn.Dense(e, name="hyper_b_1")(state)
+        hidden = nn.elu(jnp.einsum("...n,...ne->...e", qs, w1) + b1)
+        w_final = jnp.abs(self._hypernet(state, e, "hyper_w_final"))
+        v = nn.Dense(1, name="V_1")(nn.relu(nn.Dense(e, name="V_0")(state)))[..., 0]
+        return jnp.sum(hidden * w_final, axis=-1) + v
+
+
+def _mlp(x: Array, widths: tuple[int, ...], name: str) -> Array:
+    """``Dense → ReLU → ... → Dense`` (no activation after the last layer)."""
+    for k, w in enumerate(widths):
+        x = nn.Dense(w, name=f"{name}_{k}")(x)
+        if k < len(widths) - 1:
+            x = nn.relu(x)
+    return x
+
+
+class QTranJoint(nn.Module):
+    """QTRAN-base's joint networks (PyMARL ``QTranBase``, arch ``qtran_paper``, size ``small``).
+
+    Each agent's ``(h_i ‖ a_i)`` is encoded by ``Dense(H+A) → ReLU → Dense(H+A)`` and the codes
+    are summed over agents; ``Q_jt = MLP(s ‖ Σ_i code_i)`` and ``V`` are ``Dense(hidden) → ReLU →
+    Dense(hidden) → ReLU → Dense(1)``. ``v_input="state"`` (default) is PyMARL's ``V(s)``;
+    ``"state_hidden"`` is the QTRAN paper's variant ``V(s ‖ Σ_i enc(h_i))`` (own encoder
+    ``Dense(H) → ReLU → Dense(H)``). Actions may be one-hot or continuous (the transformed ũ).
+
+    ``state [..., S]``, ``agent_hidden [..., N, H]``, ``actions [..., N, A] -> (q_jt [...],
+    v [...])``.
+    """
+
+    n_agents: int
+    hidden: int = 64
+    v_input: str = "state"
+
+    @nn.compact
+    def __call__(self, state: Array, agent_hidden: Array, actions: Array) -> tuple[Array, Array]:
+        if self.v_input not in ("state", "state_hidden"):
+            raise ValueError(
+                f"QTranJoint: v_input must be 'state' or 'state_hidden', got {self.v_input!r}"
+            )
+        if agent_hidden.shape[-2] != self.n_agents or actions.shape[-2] != self.n_agents:
+            raise ValueError(
+                f"QTranJoint expects agent_hidden [..., {self.n_agents}, H] and actions "
+                f"[..., {self.n_agents}, A], got {agent_hidden.shape}, {actions.shape}"
+            )
+        lead = jnp.broadcast_shapes(state.shape[:-1], agent_hidden.shape[:-2], actions.shape[:-2])
+        state = jnp.broadcast_to(state, (*lead, state.shape[-1]))
+        agent_hidden = jnp.broadcast_to(agent_hidden, (*lead, *agent_hidden.shape[-2:]))
+        actions = jnp.broadcast_to(actions, (*lead, *actions.shape[-2:])).astype(state.dtype)
+        ha = jnp.concatenate([agent_hidden, actions], axis=-1)
+        width = ha.shape[-1]
+        code = _mlp(ha, (width, width), "action_encoding").sum(axis=-2)
+        q_jt = _mlp(jnp.concatenate([state, code], -1), (self.hidden, self.hidden, 1), "Q")
+        v_in = state
+        if self.v_input == "state_hidden":
+            h = agent_hidden.shape[-1]
+            v_in = jnp.concatenate(
+                [state, _mlp(agent_hidden, (h, h), "hidden_encoding").sum(-2)], -1
+            )
+        v = _mlp(v_in, (self.hidden, self.hidden, 1), "V")
+        return q_jt[..., 0], v[..., 0]
+
+
+def qtran_losses(
+    q_jt: Array,
+    v: Array,
+    q_jt_opt: Array,
+    sum_q_chosen: Array,
+    sum_q_opt: Array,
+    td_target: Array,
+    mask: Array,
+    opt_coef: float = 1.0,
+    nopt_coef: float = 0.1,
+) -> dict[str, Array]:
+    """QTRAN-base's loss ``L = L_td + opt_coef·L_opt + nopt_coef·L_nopt`` (PyMARL's learner).
+
+    Inputs are ``[...]`` (e.g. ``[T, B]``), ``mask`` in {0, 1} marks real steps:
+      * ``q_jt = Q_jt(s, u)`` at the taken action, ``v = V_jt(s)``;
+      * ``q_jt_opt = Q_jt(s, ū)`` at the individually greedy action ``ū`` (the current
+        network, not the target, as in PyMARL);
+      * ``sum_q_chosen = Σ_i Q_i(τ_i, u_i)``, ``sum_q_opt = Σ_i max_a Q_i(τ_i, a)``;
+      * ``td_target`` = ``r + γ(1 - term) Q_jt⁻(s', ū')`` (or a λ-return).
+
+    ``L_td = mean_m (q_jt - sg(td_target))²``;
+    ``L_opt = mean_m (sum_q_opt - sg(q_jt_opt) + v)²``;
+    ``L_nopt = mean_m min(sum_q_chosen - sg(q_jt) + v, 0)²``.
+    Stop-gradients ``sg`` exactly where PyMARL ``.detach()``es: the target, and ``Q_jt`` inside
+    the opt / nopt terms, so those two train the individual ``Q_i`` and ``V`` only, and ``Q_jt``
+    is trained by ``L_td`` alone. ``mean_m`` is ``Σ mask·x / Σ mask``.
+    """
+    sg = jax.lax.stop_gradient
+    td = masked_mean((q_jt - sg(td_target)) ** 2, mask)
+    opt = masked_mean((sum_q_opt - sg(q_jt_opt) + v) ** 2, mask)
+    nopt = masked_mean(jnp.minimum(sum_q_chosen - sg(q_jt) + v, 0.0) ** 2, mask)
+    return {"loss": td + opt_coef * opt + nopt_coef * nopt, "td": td, "opt": opt, "nopt": nopt}
+
+
+class FOPMixer(nn.Module):
+    """FOP's mixer, as in the FOP release (liyheng/FOP ``FOPMixer``, last commit)::
+
+        Q_tot = Σ_i (λ_i(s, u) - 1) · sg(Q_i - V_i) + Σ_i Q_i + V(s)
+              = Σ_i λ_i (Q_i - V_i) + Σ_i V_i + V(s)          (in value; DESIGN.md 5)
+        λ_i(s, u) = Σ_h (|k_h(s)| + 1e-10) · σ(a_h(s))_i · σ(b_h(s ‖ u))_i   ≥ 0
+
+    with ``k_h: Dense(1)``, ``a_h: Dense(N)``, ``b_h: Dense(N)`` per head (``u`` the flattened
+    joint action, one-hot or the transformed ũ), ``V(s) = Dense(embed) → ReLU → Dense(1)``.
+    Gradients follow the release: the advantage is detached (``sg``), so ``∂Q_tot/∂Q_i = 1``,
+    ``λ`` learns from the detached advantage, and ``V_i`` gets no gradient through the mixer.
+
+    ``qs [..., N]`` (chosen ``Q_i``), ``vs [..., N]`` (``V_i = α logsumexp(Q_i/α)``, see
+    :func:`soft_value`), ``state [..., S]``, ``actions [..., N, A] -> q_tot [...]``.
+    """
+
+    n_agents: int
+    n_heads: int = 4
+    embed_dim: int = 32
+
+    def setup(self):
+        n, h = self.n_agents, self.n_heads
+        self.keys = nn.Dense(h)
+        self.agents = nn.Dense(h * n)
+        self.action_sel = nn.Dense(h * n)
+        self.v_0 = nn.Dense(self.embed_dim)
+        self.v_1 = nn.Dense(1)
+
+    def lambda_weights(self, state: Array, actions: Array) -> Array:
+        """``λ(s, u) [..., N]``, non-negative (Σ over heads of |key|·σ·σ)."""
+        n, h = self.n_agents, self.n_heads
+        lead = jnp.broadcast_shapes(state.shape[:-1], actions.shape[:-2])
+        state = jnp.broadcast_to(state, (*lead, state.shape[-1]))
+        flat = jnp.broadcast_to(actions, (*lead, *actions.shape[-2:])).reshape(*lead, -1)
+        sa = jnp.concatenate([state, flat.astype(state.dtype)], axis=-1)
+        key = jnp.abs(self.keys(state))[..., :, None] + 1e-10  # [..., h, 1]
+        agents = nn.sigmoid(self.agents(state)).reshape(*lead, h, n)
+        action = nn.sigmoid(self.action_sel(sa)).reshape(*lead, h, n)
+        return jnp.sum(key * agents * action, axis=-2)
+
+    def state_value(self, state: Array) -> Array:
+        """``V(s) [...]``."""
+        return self.v_1(nn.relu(self.v_0(state)))[..., 0]
+
+    def __call__(self, qs: Array, vs: Array, state: Array, actions: Array) -> Array:
+        if qs.shape[-1] != self.n_agents or vs.shape[-1] != self.n_agents:
+            raise ValueError(
+                f"FOPMixer expects qs, vs [..., {self.n_agents}], got {qs.shape}, {vs.shape}"
+            )
+        lam = self.lambda_weights(state, actions)
+        adv = jax.lax.stop_gradient(qs - vs)
+        return jnp.sum((lam - 1.0) * adv, axis=-1) + jnp.sum(qs, axis=-1) + self.state_value(state)
+
+
+def soft_value(q: Array, alpha: float | Array, avail: Array | None = None) -> Array:
+    """``V = α logsumexp(Q/α)`` over the available actions: ``q [..., A] -> [...]``.
+
+    The soft (maximum-entropy) value of FOP's individual critics, ``V_i = α log Σ_a exp(Q_i/α)``.
+    The FOP release sums over every action; here unavailable actions are excluded (their ``Q``
+    is meaningless). A row with no available action (padding) gives 0.
+    """
+    q = jnp.asarray(q)
+    if avail is None:
+        return alpha * jax.nn.logsumexp(q / alpha, axis=-1)
+    avail = jnp.asarray(avail, bool)
+    some = jnp.any(avail, axis=-1)
+    safe = avail | ~some[..., None]  # keeps the gradient finite on empty rows
+    value = alpha * jax.nn.logsumexp(jnp.where(safe, q / alpha, -jnp.inf), axis=-1)
+    return jnp.where(some, value, 0.0)
