@@ -47,37 +47,30 @@ def _setup(n, d, passes, order, cond_dim, batch=(), seed=0, hidden=16):
 
 
 @pytest.mark.parametrize("n,d,passes,order,cond_dim", CASES)
-def test_jacobian_determinant_is_one(n, d, passes, order, cond_dim):
-    module, params, u, cond = _setup(n, d, passes, order, cond_dim, seed=n + d)
-
-    def flat(x):
-        ut, _ = module.apply(params, x.reshape(n, d), cond)
-        return ut.reshape(-1)
-
-    jac = jax.jit(jax.jacfwd(flat))(u.reshape(-1))
-    sign, logabsdet = jnp.linalg.slogdet(jac)
-    assert abs(float(logabsdet)) < 1e-4
-    assert float(sign) == 1.0
-    # The transform is not trivially the identity under random parameters.
-    assert float(jnp.abs(jac - jnp.eye(n * d)).max()) > 1e-2
-
-
-@pytest.mark.parametrize("n,d,passes,order,cond_dim", CASES)
-def test_inverse_roundtrip_and_log_det(n, d, passes, order, cond_dim):
-    module, params, u, cond = _setup(n, d, passes, order, cond_dim, batch=(7, 3))
+def test_det_one_inverse_and_log_det(n, d, passes, order, cond_dim):
+    """|det J| = 1 (jacfwd), inverse(forward(u)) = u, forward(inverse(u)) = u, log_det = 0."""
+    module, params, u, cond = _setup(n, d, passes, order, cond_dim, batch=(6,), seed=n + d)
 
     @jax.jit
     def run(params, u, cond):
+        def flat(x, c):
+            return module.apply(params, x.reshape(n, d), c)[0].reshape(-1)
+
+        jac = jax.vmap(jax.jacfwd(flat))(u.reshape(6, -1), cond)
         ut, log_det = module.apply(params, u, cond)
         back = module.apply(params, ut, cond, method=IGNT.inverse)
         # forward(inverse(x)) == x as well, through the module-level helpers
-        again, _ = transforms.forward(
-            params, module, transforms.inverse(params, module, u, cond), cond
-        )
-        return ut, log_det, back, again
+        u_from = transforms.inverse(params, module, u, cond)
+        again, _ = transforms.forward(params, module, u_from, cond)
+        return jac, ut, log_det, back, again
 
-    ut, log_det, back, again = run(params, u, cond)
-    assert ut.shape == u.shape and log_det.shape == (7, 3)
+    jac, ut, log_det, back, again = run(params, u, cond)
+    sign, logabsdet = np.linalg.slogdet(np.asarray(jac, np.float64))
+    np.testing.assert_allclose(logabsdet, 0.0, atol=1e-4)
+    np.testing.assert_array_equal(sign, 1.0)
+    # the transform is not trivially the identity under random parameters
+    assert float(np.abs(jac - np.eye(n * d)).max()) > 1e-2
+    assert ut.shape == u.shape and log_det.shape == (6,)
     assert float(jnp.abs(log_det).max()) < 1e-5
     np.testing.assert_allclose(back, u, atol=1e-4)
     np.testing.assert_allclose(again, u, atol=1e-4)
@@ -179,7 +172,8 @@ def test_init_is_identity_and_trainable():
         out, log_det = jax.vmap(lambda p: module.apply(p, u, cond))(many)
         return many, out, log_det, jax.vmap(jax.grad(loss), in_axes=(0, None))(many, u)
 
-    many, out, log_det, grads = seeds(jax.random.split(jax.random.key(3), 2))
+    # rbg keys: threefry's compile is slow on small CPUs; the init code is the same for both
+    many, out, log_det, grads = seeds(jax.random.split(jax.random.key(3, impl="rbg"), 2))
     np.testing.assert_array_equal(out, jnp.broadcast_to(u, (2, *u.shape)))
     np.testing.assert_array_equal(log_det, jnp.zeros((2, 5)))
     assert float(jnp.abs(many["params"]["w1"][0] - many["params"]["w1"][1]).max()) > 0
@@ -189,21 +183,26 @@ def test_init_is_identity_and_trainable():
 def test_jit_vmap_grad():
     n, d = 3, 2
     module, params, u, cond = _setup(n, d, 2, "alternate", 2, batch=(6,))
-    ut, ld = jax.jit(module.apply)(params, u, cond)
-    ut2, ld2 = jax.jit(jax.vmap(lambda x, c: module.apply(params, x, c)))(u, cond)
-    np.testing.assert_allclose(ut, ut2, atol=1e-5)
-    np.testing.assert_allclose(ld, ld2, atol=1e-5)
+    du, eps = _normal(7, u.shape), 1e-3
 
     def loss(p, x):
         y, _ = module.apply(p, x, cond)
         return jnp.sum(jnp.sin(y))
 
-    gp, gu = jax.jit(jax.grad(loss, argnums=(0, 1)))(params, u)
+    @jax.jit
+    def run(params, u):
+        ut, ld = module.apply(params, u, cond)
+        ut2, ld2 = jax.vmap(lambda x, c: module.apply(params, x, c))(u, cond)
+        gp, gu = jax.grad(loss, argnums=(0, 1))(params, u)
+        fd = (loss(params, u + eps * du) - loss(params, u - eps * du)) / (2 * eps)
+        return ut, ld, ut2, ld2, gp, gu, fd
+
+    ut, ld, ut2, ld2, gp, gu, fd = run(params, u)
+    np.testing.assert_allclose(ut, ut2, atol=1e-5)
+    np.testing.assert_allclose(ld, ld2, atol=1e-5)
     assert gu.shape == u.shape and bool(jnp.all(jnp.isfinite(gu)))
     assert all(float(jnp.abs(g).sum()) > 0 for g in jax.tree.leaves(gp))
-    # the gradient w.r.t. u matches a finite difference
-    eps, du = 1e-3, _normal(7, u.shape)
-    fd = (loss(params, u + eps * du) - loss(params, u - eps * du)) / (2 * eps)
+    # the gradient w.r.t. u matches a central finite difference
     np.testing.assert_allclose(float(jnp.sum(gu * du)), float(fd), rtol=2e-2, atol=1e-3)
 
 
