@@ -50,8 +50,18 @@ class TrainingDiverged(RuntimeError):
     """A loss became NaN or inf; the message names the seed and the update."""
 
 
-def run(config: Config, out_dir: str | Path, resume: bool = False, quiet: bool = False) -> Path:
-    """Train ``config.seeds`` seeds side by side; ``-> run directory``."""
+def run(
+    config: Config,
+    out_dir: str | Path,
+    resume: bool = False,
+    quiet: bool = False,
+    stop_after: int | None = None,
+) -> Path:
+    """Train ``config.seeds`` seeds side by side; ``-> run directory``.
+
+    ``stop_after`` ends the run after that many chunks (checkpointed), as an interruption
+    would; ``resume=True`` then continues it.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_dir = out / "checkpoints"
@@ -87,6 +97,10 @@ def run(config: Config, out_dir: str | Path, resume: bool = False, quiet: bool =
             save_checkpoint(ckpt_dir, chunk + 1, carry, {"config": config.to_dict()})
         if not quiet:
             progress(chunk + 1, plan.n_chunks, metrics, time.time() - started)
+        if stop_after is not None and chunk + 1 >= stop_after:
+            if (chunk + 1) % config.checkpoint_every:
+                save_checkpoint(ckpt_dir, chunk + 1, carry, {"config": config.to_dict()})
+            return out
     plot(out)
     return out
 

@@ -2,3 +2,12 @@ import os
 
 # Tests run on the CPU; keep XLA from grabbing every core's worth of threads per process.
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+
+import jax  # noqa: E402
+
+# Many tests compile the same training programs: share compiled executables across tests
+# and test processes through XLA's persistent cache.
+jax.config.update(
+    "jax_compilation_cache_dir", os.path.join(os.path.expanduser("~"), ".cache", "ignt_jax_xla")
+)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
