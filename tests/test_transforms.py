@@ -223,3 +223,46 @@ def test_bad_arguments():
         IGNT(3, 2, order="sideways").init(jax.random.key(0), u)
     with pytest.raises(ValueError, match="expects"):
         IGNT(3, 2).init(jax.random.key(0), jnp.zeros((2, 2)))
+
+
+def test_vdn_critic_with_ignt_represents_the_matrix_game():
+    """Fitted on QTRAN's 9 joint actions, Σ_i Q_i(F(u)_i) reproduces the non-monotonic payoff;
+    the additive critic without the transform (identity) cannot (its best MSE is ~50)."""
+    import flax.linen as nn
+    import optax
+
+    payoff = jnp.array([[8, -12, -12], [-12, 0, 0], [-12, 0, 0]], jnp.float32)
+    acts = jnp.array([[a, b] for a in range(3) for b in range(3)])
+    u = jax.nn.one_hot(acts, 3)  # [9, N=2, d=3]: discrete actions enter as one-hot vectors
+    y = payoff[acts[:, 0], acts[:, 1]]
+
+    class Utility(nn.Module):
+        @nn.compact
+        def __call__(self, x):  # [..., N, d] -> [..., N]
+            return nn.Dense(1)(nn.relu(nn.Dense(32)(x)))[..., 0]
+
+    util, opt = Utility(), optax.adam(3e-3)
+    mse = {}
+    for identity in (False, True):
+        transform = IGNT(2, 3, passes=2, hidden=32, order="alternate", identity=identity)
+
+        def loss(p, transform=transform):
+            ut, _ = transform.apply(p["F"], u)
+            return jnp.mean((util.apply(p["U"], ut).sum(-1) - y) ** 2)
+
+        @jax.jit
+        def fit(key, loss=loss, transform=transform):
+            params = {"F": transform.init(key, u), "U": util.init(jax.random.fold_in(key, 1), u)}
+
+            def body(carry, _):
+                p, s = carry
+                g = jax.grad(loss)(p)
+                upd, s = opt.update(g, s, p)
+                return (optax.apply_updates(p, upd), s), None
+
+            (params, _), _ = jax.lax.scan(body, (params, opt.init(params)), None, length=2000)
+            return loss(params)
+
+        mse[identity] = float(fit(jax.random.key(0, impl="rbg")))
+    assert mse[False] < 0.05
+    assert mse[True] > 40.0
