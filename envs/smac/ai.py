@@ -56,13 +56,9 @@ def enemy_orders(sim: Sim, w: World, edge: Array) -> tuple[Array, Array]:
         )
     else:
         fallback = jnp.full((n,), -1)
-    cur = jnp.clip(w.target, 0)
-    keep = (
-        (w.target >= 0)
-        & valid[rows, cur]
-        & ((edge[rows, cur] <= scan[:, 0] + U.RANGE_SLOP) | attacking_me[rows, cur])
-        & (threat[cur] | ~threat_cand)
-    )
+    cur = jax.nn.one_hot(w.target, n, dtype=bool)  # all False for -1
+    near = (edge <= scan + U.RANGE_SLOP) | attacking_me
+    keep = jnp.any(cur & valid & near & (threat[None, :] | ~threat_cand[:, None]), axis=1)
     fighter = jnp.where(keep, w.target, jnp.where(any_cand, best, fallback))
 
     # Enemy healers: nearest damaged biological friend; else follow the army's centroid.

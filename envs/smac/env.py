@@ -33,6 +33,13 @@ DIRECTIONS = np.array([[0.0, 1.0], [0.0, -1.0], [1.0, 0.0], [-1.0, 0.0]], np.flo
 REWARD_DEATH, REWARD_WIN, REWARD_SCALE_RATE = 10.0, 200.0, 20.0
 
 
+def distances(a: Array, b: Array) -> Array:
+    """``[A, B]`` centre distances between ``a [A, 2]`` and ``b [B, 2]`` (x, y kept apart)."""
+    dx = b[None, :, 0] - a[:, None, 0]
+    dy = b[None, :, 1] - a[:, None, 1]
+    return jnp.sqrt(dx * dx + dy * dy)
+
+
 @struct.dataclass
 class SMACState:
     """``world``: every unit (allies then enemies); ``last_actions [N]`` (-1 after reset);
@@ -225,15 +232,22 @@ class SMAC(Env):
         ro = self.sim.roster
         alive = w.alive
         pos = w.pos[:n]
-        probe = pos[:, None, :] + jnp.asarray(DIRECTIONS)[None] * (MOVE_AMOUNT / 2)
-        cell = jnp.floor(probe).astype(jnp.int32)
-        inside = jnp.all((cell >= 0) & (cell < MAP_SIZE), -1)
-        cell = jnp.clip(cell, 0, MAP_SIZE - 1)
-        moves = inside & jnp.asarray(self.sim.path_grid)[cell[..., 0], cell[..., 1]]
-        dist_e = jnp.linalg.norm(w.pos[None, n:] - pos[:, None], axis=-1)
+        half = MOVE_AMOUNT / 2  # SMAC probes the cell one unit ahead
+        cx = jnp.floor(pos[:, 0:1] + DIRECTIONS[None, :, 0] * half).astype(jnp.int32)
+        cy = jnp.floor(pos[:, 1:2] + DIRECTIONS[None, :, 1] * half).astype(jnp.int32)
+        inside = (cx >= 0) & (cx < MAP_SIZE) & (cy >= 0) & (cy < MAP_SIZE)
+        box = S.as_box(self.sim.path_grid)
+        if box is not None:  # rectangular pathable area: no gather needed
+            (x0, y0), (x1, y1) = box
+            moves = (cx >= x0) & (cx < x1) & (cy >= y0) & (cy < y1)
+        else:
+            grid = jnp.asarray(self.sim.path_grid)
+            moves = inside & grid[jnp.clip(cx, 0, MAP_SIZE - 1), jnp.clip(cy, 0, MAP_SIZE - 1)]
+        dist = distances(w.pos[:n], w.pos)
+        dist_e = dist[:, n:]
         attack = alive[None, n:] & (dist_e <= SHOOT_RANGE)
         if np.any(ro.healer[:n]):
-            dist_a = jnp.linalg.norm(pos[None, :] - pos[:, None], axis=-1)
+            dist_a = dist[:, :n]
             heal = alive[None, :n] & ~jnp.asarray(ro.healer[:n])[None] & (dist_a <= SHOOT_RANGE)
             heal = jnp.pad(heal, ((0, 0), (0, max(self.n_enemies - n, 0))))[:, : self.n_enemies]
             attack = jnp.where(jnp.asarray(ro.healer[:n])[:, None], heal, attack)
@@ -256,10 +270,11 @@ class SMAC(Env):
 
         def unit_feats(idx: np.ndarray, first: Array, shields: int) -> Array:
             """``[N, K, F]`` features of units ``idx [N, K]`` as seen by each agent."""
-            rel = w.pos[idx] - w.pos[:n, None, :]
-            dist = jnp.linalg.norm(rel, axis=-1)
+            rx = w.pos[idx, 0] - w.pos[:n, None, 0]
+            ry = w.pos[idx, 1] - w.pos[:n, None, 1]
+            dist = jnp.sqrt(rx * rx + ry * ry)
             seen = alive[idx] & (dist < SIGHT_RANGE) & alive[:n, None]
-            cols = [first, dist / SIGHT_RANGE, rel[..., 0] / SIGHT_RANGE, rel[..., 1] / SIGHT_RANGE]
+            cols = [first, dist / SIGHT_RANGE, rx / SIGHT_RANGE, ry / SIGHT_RANGE]
             cols.append(hp[idx])
             if shields:
                 cols.append(sh[idx])

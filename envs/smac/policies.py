@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from envs.smac.env import DIRECTIONS, N_NO_ATTACK, SMAC, SMACState
+from envs.smac.env import DIRECTIONS, N_NO_ATTACK, SMAC, SMACState, distances
 
 Array = jax.Array
 
@@ -36,7 +36,7 @@ def focus_fire_policy(env: SMAC, state: SMACState) -> Array:
     d_centre = jnp.linalg.norm(w.pos[n:] - centroid, axis=-1)
     focus = jnp.argmin(jnp.where(alive[n:], d_centre, jnp.inf))
     can_attack = avail[:, N_NO_ATTACK:]
-    d_enemy = jnp.linalg.norm(w.pos[None, n:] - pos[:, None], axis=-1)
+    d_enemy = distances(pos, w.pos[n:])
     nearest = jnp.argmin(jnp.where(can_attack, d_enemy, jnp.inf), axis=1)
     chase = _move_towards(avail, pos, jnp.broadcast_to(w.pos[n + focus], pos.shape))
     fight = jnp.where(

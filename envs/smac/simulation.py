@@ -18,6 +18,7 @@ movement and attacks are simultaneous):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import jax
@@ -74,6 +75,31 @@ class Sim:
     def n_units(self) -> int:
         return self.roster.n_units
 
+    def walk_fn(self) -> Callable[[Array], Array]:
+        """``pos [U, 2] -> [U] bool`` walkable test: a box test where every layer's walkable
+        cells form a rectangle (all maps but 2c_vs_64zg), else a grid lookup."""
+        boxes = [as_box(g) for g in self.grids]
+        layer = self.roster.layer
+        if all(b is not None for b in boxes):
+            lo = np.array([boxes[k][0] for k in layer], np.float32)
+            hi = np.array([boxes[k][1] for k in layer], np.float32)
+            return lambda pos: in_boxes(jnp.asarray(lo), jnp.asarray(hi), pos)
+        grids, lay = jnp.asarray(self.grids), jnp.asarray(layer)
+        return lambda pos: walkable(grids, lay, pos)
+
+
+def as_box(grid: np.ndarray) -> tuple[tuple[int, int], tuple[int, int]] | None:
+    """``((x0, y0), (x1, y1))`` if the walkable cells are exactly that rectangle."""
+    xs, ys = np.nonzero(grid)
+    if len(xs) == 0:
+        return None
+    x0, x1, y0, y1 = xs.min(), xs.max() + 1, ys.min(), ys.max() + 1
+    return (
+        ((x0, y0), (x1, y1))
+        if grid[x0:x1, y0:y1].all() and grid.sum() == (x1 - x0) * (y1 - y0)
+        else None
+    )
+
 
 def make_sim(spec: MapSpec) -> Sim:
     roster = U.make_roster(spec.allies, spec.enemies)
@@ -95,12 +121,15 @@ def make_sim(spec: MapSpec) -> Sim:
 
 
 # ----- geometry --------------------------------------------------------------------------
-def pairwise(pos: Array, radius: Array) -> tuple[Array, Array, Array]:
-    """``(delta [U, U, 2] = pos[t] - pos[a], dist [U, U], edge [U, U])`` for rows ``a``."""
-    delta = pos[None, :, :] - pos[:, None, :]
-    dist = jnp.sqrt(jnp.sum(delta**2, -1) + 1e-12)
-    edge = dist - radius[:, None] - radius[None, :]
-    return delta, dist, edge
+def pairwise(pos: Array, radius: Array) -> tuple[Array, Array, Array, Array]:
+    """``(dx, dy, dist, edge)``, each ``[U, U]``: ``pos[t] - pos[a]`` for rows ``a``.
+
+    x and y are kept apart: ``[U, U, 2]`` arrays vectorise badly on CPU (16x slower here).
+    """
+    x, y = pos[:, 0], pos[:, 1]
+    dx, dy = x[None, :] - x[:, None], y[None, :] - y[:, None]
+    dist = jnp.sqrt(dx * dx + dy * dy + 1e-12)
+    return dx, dy, dist, dist - radius[:, None] - radius[None, :]
 
 
 def walkable(grids: Array, layer: Array, pos: Array) -> Array:
@@ -111,11 +140,16 @@ def walkable(grids: Array, layer: Array, pos: Array) -> Array:
     return inside & grids[layer, cell[:, 0], cell[:, 1]]
 
 
-def constrain(grids: Array, layer: Array, old: Array, new: Array) -> Array:
+def in_boxes(lo: Array, hi: Array, pos: Array) -> Array:
+    """``[U]`` bool: ``lo <= pos < hi`` (per-unit boxes, ``[U, 2]``): rectangular terrain."""
+    return jnp.all((pos >= lo) & (pos < hi), -1)
+
+
+def constrain(ok: Callable[[Array], Array], old: Array, new: Array) -> Array:
     """Move ``old -> new`` but slide along (or stop at) unwalkable cells: ``[U, 2]``."""
     x_only = jnp.stack([new[:, 0], old[:, 1]], -1)
     y_only = jnp.stack([old[:, 0], new[:, 1]], -1)
-    ok, okx, oky = (walkable(grids, layer, p) for p in (new, x_only, y_only))
+    ok, okx, oky = (ok(p) for p in (new, x_only, y_only))
     out = jnp.where(okx[:, None], x_only, jnp.where(oky[:, None], y_only, old))
     return jnp.where(ok[:, None], new, out)
 
@@ -134,12 +168,13 @@ def waypoints(next_hop: Array, pos: Array, goal: Array, use_path: Array) -> Arra
 
 def separate(pos: Array, radius: Array, layer: Array, alive: Array) -> Array:
     """Push overlapping live units of the same layer apart, half the overlap each."""
-    delta, dist, _ = pairwise(pos, radius)
+    dx, dy, dist, _ = pairwise(pos, radius)
     n = pos.shape[0]
     pair = (layer[:, None] == layer[None, :]) & alive[:, None] & alive[None, :]
     pair = pair & ~jnp.eye(n, dtype=bool)
     overlap = jnp.where(pair, jax.nn.relu(radius[:, None] + radius[None, :] - dist), 0.0)
-    push = -jnp.sum(delta / dist[..., None] * (0.5 * overlap)[..., None], axis=1)
+    scale = 0.5 * overlap / dist
+    push = -jnp.stack([jnp.sum(dx * scale, 1), jnp.sum(dy * scale, 1)], -1)
     return jnp.where(alive[:, None], pos + push, pos)
 
 
@@ -152,9 +187,10 @@ def line_hits(sim: Sim, pos: Array, alive: Array, target: Array, fire: Array) ->
     u = tgt - shooter
     u = u / (jnp.linalg.norm(u, axis=-1, keepdims=True) + 1e-6)
     v = jnp.stack([-u[:, 1], u[:, 0]], -1)
-    rel = pos[None, :, :] - tgt[:, None, :]
-    along = jnp.abs(jnp.sum(rel * u[:, None, :], -1))
-    across = jnp.abs(jnp.sum(rel * v[:, None, :], -1))
+    rx = pos[None, :, 0] - tgt[:, None, 0]
+    ry = pos[None, :, 1] - tgt[:, None, 1]
+    along = jnp.abs(rx * u[:, None, 0] + ry * u[:, None, 1])
+    across = jnp.abs(rx * v[:, None, 0] + ry * v[:, None, 1])
     on_strip = (across <= U.LINE_HALF_WIDTH + r[None, :]) & (
         along <= U.LINE_HALF_DEPTH + r[None, :]
     )
@@ -200,54 +236,61 @@ def tick(sim: Sim, w: World, jitter: Array) -> World:
     ro = sim.roster
     radius = jnp.asarray(ro.radius)
     layer = jnp.asarray(ro.layer)
-    grids = jnp.asarray(sim.grids)
     healer = jnp.asarray(ro.healer)
     n = sim.n_units
     alive = w.alive
-    _, _, edge = pairwise(w.pos, radius)
+    _, _, _, edge = pairwise(w.pos, radius)
 
     target, dest = enemy_orders(sim, w, edge)
     t_idx = jnp.clip(target, 0)
-    rows = jnp.arange(n)
-    has_t = (target >= 0) & alive & alive[t_idx]
-    valid_attack = has_t & jnp.asarray(sim.can_target)[rows, t_idx]
-    valid_heal = has_t & jnp.asarray(sim.can_heal)[rows, t_idx]
-    valid = valid_attack | valid_heal
+    pick = jax.nn.one_hot(t_idx, n, dtype=jnp.float32)  # [U, U]: row a selects its target
+
+    def of_target(x: Array) -> Array:  # x[target[a]] for every a, as a masked reduction
+        return pick @ x
+
+    has_t = (target >= 0) & alive & (of_target(alive.astype(jnp.float32)) > 0)
+    valid_attack = has_t & (jnp.sum(pick * jnp.asarray(sim.can_target), 1) > 0)
     reach = jnp.where(healer, U.HEAL_RANGE, jnp.asarray(ro.range))
-    t_edge = edge[rows, t_idx]
+    t_edge = jnp.sum(pick * edge, 1)
     in_reach = t_edge <= reach
 
     # Fire and heal (from the positions at the start of the tick).
     fire = valid_attack & in_reach & (w.cooldown <= 0)
-    hits = jax.nn.one_hot(t_idx, n, dtype=jnp.float32) * (fire * jnp.asarray(ro.hits))[:, None]
+    hits = pick * (fire * jnp.asarray(ro.hits))[:, None]
     if len(sim.line_units):
         strip = line_hits(sim, w.pos, alive, target, fire)
         beam = strip * jnp.asarray(ro.hits)[sim.line_units][:, None]
         hits = hits.at[sim.line_units].set(jnp.maximum(hits[sim.line_units], beam))
-    health, shield, damaged = apply_damage(
-        w.health, w.shield, jnp.asarray(ro.armor), hits, jnp.asarray(sim.damage)
-    )
+    armor = jnp.asarray(ro.armor)
+    if np.any(ro.shield > 0):
+        health, shield, damaged = apply_damage(
+            w.health, w.shield, armor, hits, jnp.asarray(sim.damage)
+        )
+    else:  # no shields on the map: every hit goes to HP
+        per_hit = np.maximum(sim.damage - ro.armor[None, :], U.ARMOR_FLOOR)
+        health = jax.nn.relu(w.health - jnp.sum(hits * jnp.asarray(per_hit), 0))
+        shield, damaged = w.shield, jnp.any(hits > 0, axis=0)
     max_hp = jnp.asarray(ro.health)
-    heal_ok = valid_heal & in_reach & (w.health[t_idx] < max_hp[t_idx]) & (w.energy > 0)
-    heal_ok = heal_ok & (w.healing | (w.energy >= U.HEAL_START_ENERGY))
-    heal = jnp.where(
-        heal_ok,
-        jnp.minimum(
-            jnp.minimum(U.HEAL_RATE * DT, w.energy * U.HEAL_HP_PER_ENERGY),
-            max_hp[t_idx] - w.health[t_idx],
-        ),
-        0.0,
-    )
-    energy = w.energy - heal / U.HEAL_HP_PER_ENERGY
     dead = health <= 0  # killed this tick: no heal or regeneration brings it back
-    health = health + jnp.sum(jax.nn.one_hot(t_idx, n) * heal[:, None], 0)
+    energy, heal_ok, valid_heal = w.energy, w.healing, jnp.zeros(n, bool)
+    if np.any(ro.healer):
+        valid_heal = has_t & (jnp.sum(pick * jnp.asarray(sim.can_heal), 1) > 0)
+        t_health = of_target(w.health)
+        heal_ok = valid_heal & in_reach & (t_health < of_target(max_hp)) & (w.energy > 0)
+        heal_ok = heal_ok & (w.healing | (w.energy >= U.HEAL_START_ENERGY))
+        amount = jnp.minimum(U.HEAL_RATE * DT, w.energy * U.HEAL_HP_PER_ENERGY)
+        heal = jnp.where(heal_ok, jnp.minimum(amount, of_target(max_hp) - t_health), 0.0)
+        energy = w.energy - heal / U.HEAL_HP_PER_ENERGY
+        health = health + heal @ pick
+        energy = jnp.where(healer, jnp.minimum(energy + U.ENERGY_REGEN * DT, U.ENERGY_MAX), energy)
+    valid = valid_attack | valid_heal
     cooldown = jnp.where(fire, jnp.asarray(ro.cooldown) + jitter, jnp.maximum(w.cooldown - DT, 0.0))
 
     # Movement: chase a target out of reach, or go to the destination.
     chase = valid & ~in_reach
     goes = (w.order == ORDER_MOVE) | (w.order == ORDER_ATTACK_MOVE)
     moving = alive & (chase | (goes & ~valid))
-    goal = jnp.where(chase[:, None], w.pos[t_idx], dest)
+    goal = jnp.where(chase[:, None], of_target(w.pos), dest)
     remaining = jnp.where(chase, t_edge - reach + 0.05, jnp.linalg.norm(dest - w.pos, axis=-1))
     if sim.next_hop is not None:
         use_path = jnp.asarray(ro.layer == U.GROUND)
@@ -256,17 +299,19 @@ def tick(sim: Sim, w: World, jitter: Array) -> World:
     heading = heading / (jnp.linalg.norm(heading, axis=-1, keepdims=True) + 1e-6)
     step = jnp.clip(remaining, 0.0, jnp.asarray(ro.speed) * DT)
     new_pos = w.pos + heading * jnp.where(moving, step, 0.0)[:, None]
-    pos = constrain(grids, layer, w.pos, new_pos)
+    ok = sim.walk_fn()
+    pos = constrain(ok, w.pos, new_pos)
     pushed = separate(pos, radius, layer, alive)
-    pos = jnp.where(walkable(grids, layer, pushed)[:, None], pushed, pos)
+    pos = jnp.where(ok(pushed)[:, None], pushed, pos)
 
     # Regeneration and deaths.
     since = jnp.where(damaged, 0.0, w.since_damage + DT)
-    max_sh = jnp.asarray(ro.shield)
-    regen = since >= U.SHIELD_REGEN_DELAY
-    shield = jnp.where(regen, jnp.minimum(shield + U.SHIELD_REGEN_RATE * DT, max_sh), shield)
-    health = jnp.minimum(health + jnp.asarray(ro.hp_regen) * DT, max_hp)
-    energy = jnp.where(healer, jnp.minimum(energy + U.ENERGY_REGEN * DT, U.ENERGY_MAX), energy)
+    if np.any(ro.shield > 0):
+        regen = since >= U.SHIELD_REGEN_DELAY
+        max_sh = jnp.asarray(ro.shield)
+        shield = jnp.where(regen, jnp.minimum(shield + U.SHIELD_REGEN_RATE * DT, max_sh), shield)
+    if np.any(ro.hp_regen > 0):
+        health = jnp.minimum(health + jnp.asarray(ro.hp_regen) * DT, max_hp)
     return World(
         pos=pos,
         health=jnp.where(dead, 0.0, health),
