@@ -176,8 +176,13 @@ class Env(abc.ABC):
     def global_state(self, state: Any) -> Array: ...
 
     def avail_actions(self, state: Any) -> Array:
-        """``[N, n_actions] bool``: by default every agent's true actions, padding masked."""
+        """``[N, n_actions] bool``: by default every agent's true actions, padding masked.
+
+        Continuous-action envs have nothing to mask: ``[N, 1]`` all True.
+        """
         del state
+        if not self.discrete:
+            return jnp.ones((self.num_agents, 1), jnp.bool_)
         return jnp.arange(self.n_actions)[None, :] < jnp.asarray(self.action_sizes)[:, None]
 
     def sample_actions(self, key: Array, state: Any) -> Array:

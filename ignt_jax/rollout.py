@@ -22,13 +22,6 @@ def action_input_dim(env: Env) -> int:
     return env.n_actions if env.discrete else env.action_dim
 
 
-def avail_or_ones(env: Env, state) -> Array:
-    """``[N, n_actions]`` availability, or all-True ``[N, 1]`` for continuous actions."""
-    if env.discrete:
-        return env.avail_actions(state)
-    return jnp.ones((env.num_agents, 1), jnp.bool_)
-
-
 def to_env_actions(env: Env, actions: Array) -> tuple[Array, Array]:
     """Policy outputs -> ``(env actions, last-action inputs)`` for one env.
 
@@ -68,7 +61,7 @@ def run_episodes(
     step_env = jax.vmap(env.step)
     to_env = jax.vmap(lambda a: to_env_actions(env, a))
     global_state = jax.vmap(env.global_state)
-    avail_fn = jax.vmap(lambda s: avail_or_ones(env, s))
+    avail_fn = jax.vmap(env.avail_actions)
 
     def one_step(carry, key):
         env_state, obs, hidden, last_action, active = carry

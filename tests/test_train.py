@@ -1,0 +1,119 @@
+"""The training framework: determinism, seed sweeps, resume, NaN stops, the CLI's outputs."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from ignt_jax.config import Config
+from ignt_jax.loop import make_train, seed_keys
+from ignt_jax.train import TrainingDiverged, check_finite, run
+
+# A tiny run: 2-agent spread, 2 envs x 25 steps per iteration, 2 iterations per chunk.
+TINY = dict(
+    env="mpe:simple_spread",
+    env_params={"N": 2},
+    n_envs=2,
+    batch_size=4,
+    buffer_size=16,
+    eval_interval=100,
+    eval_episodes=2,
+    total_steps=200,
+    target_update_interval=4,
+    hidden_dim=16,
+    transform_hidden=16,
+)
+
+
+def read_rows(run_dir: Path) -> list[dict]:
+    with open(run_dir / "metrics.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def run_chunks(config: Config, n_chunks: int):
+    init, step, _ = make_train(config)
+    carry = jax.jit(jax.vmap(init))(seed_keys(config))
+    step = jax.jit(jax.vmap(step))
+    out = []
+    for _ in range(n_chunks):
+        carry, metrics = step(carry)
+        out.append(jax.device_get(metrics))
+    return out
+
+
+@pytest.fixture(scope="module")
+def two_seed_metrics():
+    return run_chunks(Config(algo="vdn_ignt", seeds=2, seed=3, **TINY), 2)
+
+
+def test_same_seed_same_metrics_bit_for_bit(two_seed_metrics):
+    again = run_chunks(Config(algo="vdn_ignt", seeds=2, seed=3, **TINY), 2)
+    for a, b in zip(two_seed_metrics, again):
+        for name in a:
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_seed_k_of_a_sweep_equals_a_single_run_with_seed_k(two_seed_metrics):
+    single = run_chunks(Config(algo="vdn_ignt", seeds=1, seed=4, **TINY), 2)
+    for swept, alone in zip(two_seed_metrics, single):
+        for name in ("eval_return", "train_return", "loss", "critic_loss", "env_steps"):
+            np.testing.assert_allclose(swept[name][1], alone[name][0], rtol=1e-5, err_msg=name)
+    # ... and the two seeds of the sweep really differ.
+    assert two_seed_metrics[-1]["train_return"][0] != two_seed_metrics[-1]["train_return"][1]
+
+
+def test_resume_reaches_the_same_final_metrics(tmp_path):
+    config = Config(algo="vdn", seeds=2, **TINY)
+    straight = run(config, tmp_path / "straight", quiet=True)
+    interrupted = tmp_path / "interrupted"
+    run(config, interrupted, quiet=True, stop_after=1)
+    run(config, interrupted, resume=True, quiet=True)
+    a, b = read_rows(straight), read_rows(interrupted)
+    assert len(a) == len(b) == 4  # 2 seeds x 2 evaluations, no duplicated rows
+    for ra, rb in zip(a, b):
+        assert ra == rb
+
+
+def test_run_directory_contents(tmp_path):
+    out = run(Config(algo="vdn", seeds=2, **TINY), tmp_path / "r", quiet=True)
+    assert json.loads((out / "config.json").read_text())["algo"] == "vdn"
+    rows = read_rows(out)
+    assert {"seed", "env_steps", "eval_return"} <= set(rows[0])
+    assert "eval_win_rate" not in rows[0]  # MPE has no wins
+    assert [int(r["seed"]) for r in rows] == [0, 1, 0, 1]
+    assert [int(r["env_steps"]) for r in rows] == [100, 100, 200, 200]
+    assert (out / "learning_curve.png").stat().st_size > 1000
+    assert any((out / "checkpoints").glob("ckpt_*.msgpack"))
+
+
+def test_nan_loss_stops_with_seed_and_update():
+    metrics = {"nan_update": np.array([-1, 7])}
+    with pytest.raises(TrainingDiverged, match="seed 11, update 7"):
+        check_finite(metrics, [10, 11])
+
+
+def test_nan_is_detected_inside_the_compiled_loop():
+    # An absurd learning rate makes the loss overflow; the loop records the first bad update.
+    config = Config(algo="vdn", seeds=1, lr=1e30, **TINY)
+    metrics = run_chunks(config, 2)
+    first_bad = int(metrics[-1]["nan_update"][0])
+    assert first_bad >= 0
+
+
+def test_four_vmapped_seeds_finish_in_a_subprocess(tmp_path):
+    """Guards against the XLA CPU hang of old jax in vmapped loops (DESIGN.md section 8)."""
+    code = (
+        "from ignt_jax.config import Config; from ignt_jax.train import run;"
+        f"run(Config(algo='vdn_ignt', seeds=4, **{TINY!r}), {str(tmp_path / 'r')!r}, quiet=True)"
+    )
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    done = subprocess.run([sys.executable, "-c", code], env=env, timeout=600, capture_output=True)
+    assert done.returncode == 0, done.stderr.decode()[-2000:]
+    rows = read_rows(tmp_path / "r")
+    assert sorted({int(r["seed"]) for r in rows}) == [0, 1, 2, 3]
