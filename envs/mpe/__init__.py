@@ -11,13 +11,35 @@ from __future__ import annotations
 
 from envs import register
 from envs.mpe.env import MPEEnv, MPEState
+from envs.mpe.convert import from_mpe2
+from envs.mpe.scenarios.adversary import SimpleAdversary
+from envs.mpe.scenarios.push import SimplePush
+from envs.mpe.scenarios.reference import SimpleReference
+from envs.mpe.scenarios.speaker_listener import SimpleSpeakerListener
 from envs.mpe.scenarios.spread import SimpleSpread
+from envs.mpe.scenarios.tag import SimpleTag
 
 SCENARIOS = {
     "simple_spread": SimpleSpread,
+    "simple_tag": SimpleTag,
+    "simple_adversary": SimpleAdversary,
+    "simple_reference": SimpleReference,
+    "simple_speaker_listener": SimpleSpeakerListener,
+    "simple_push": SimplePush,
 }
 
 for _name, _cls in SCENARIOS.items():
     register(f"mpe:{_name}", _cls)
 
-__all__ = ["SCENARIOS", "MPEEnv", "MPEState", "SimpleSpread"]
+__all__ = [
+    "SCENARIOS",
+    "MPEEnv",
+    "MPEState",
+    "SimpleAdversary",
+    "SimplePush",
+    "SimpleReference",
+    "SimpleSpeakerListener",
+    "SimpleSpread",
+    "SimpleTag",
+    "from_mpe2",
+]

@@ -66,8 +66,8 @@ class WorldSpec:
 
 def make_world_spec(
     *,
-    agent_size,
-    landmark_size,
+    agent_size=0.05,
+    landmark_size=0.05,
     agent_accel=None,
     agent_max_speed=None,
     agent_movable=True,
