@@ -10,14 +10,15 @@ scenarios, all agents controlled) and the cooperative views with scripted oppone
 from __future__ import annotations
 
 from envs import register
-from envs.mpe.env import MPEEnv, MPEState
 from envs.mpe.convert import from_mpe2
+from envs.mpe.env import MPEEnv, MPEState
 from envs.mpe.scenarios.adversary import SimpleAdversary
 from envs.mpe.scenarios.push import SimplePush
 from envs.mpe.scenarios.reference import SimpleReference
 from envs.mpe.scenarios.speaker_listener import SimpleSpeakerListener
 from envs.mpe.scenarios.spread import SimpleSpread
 from envs.mpe.scenarios.tag import SimpleTag
+from envs.mpe.views import VIEWS, CooperativeNavigation, PhysicalDeception, PredatorPrey, TeamView
 
 SCENARIOS = {
     "simple_spread": SimpleSpread,
@@ -28,18 +29,23 @@ SCENARIOS = {
     "simple_push": SimplePush,
 }
 
-for _name, _cls in SCENARIOS.items():
+for _name, _cls in {**SCENARIOS, **VIEWS}.items():
     register(f"mpe:{_name}", _cls)
 
 __all__ = [
     "SCENARIOS",
+    "VIEWS",
+    "CooperativeNavigation",
     "MPEEnv",
     "MPEState",
+    "PhysicalDeception",
+    "PredatorPrey",
     "SimpleAdversary",
     "SimplePush",
     "SimpleReference",
     "SimpleSpeakerListener",
     "SimpleSpread",
     "SimpleTag",
+    "TeamView",
     "from_mpe2",
 ]
