@@ -1,0 +1,78 @@
+"""QTRAN's non-monotonic matrix game: every algorithm's final greedy joint payoff per seed.
+
+    python experiments/matrix_game.py [--algos vdn,qmix,...] [--seeds 4]
+
+Prints JSON: for each algorithm, the greedy joint payoff each seed ends at (the optimum is 8;
+the IGM-respecting factorisations VDN and QMIX are known to settle on 0 or -12), and how well
+each IGNT-MAC critic, regressed on uniformly random joint actions, reproduces the matrix.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import jax
+import numpy as np
+
+import envs
+from ignt_jax.config import ALGOS, Config
+from ignt_jax.critic_fit import fit_joint_critic
+from ignt_jax.loop import make_train, seed_keys
+
+# One-step episodes: 8 per iteration, one update each; the temperature schedule shortened to
+# the budget. Value-based learners see uniformly random joint actions (epsilon stays 1), as in
+# the QTRAN paper; the actor-critics learn from their own policies.
+MATRIX_CONFIG = dict(
+    env="games:matrix",
+    total_steps=8_000,
+    eval_interval=2_000,
+    n_envs=8,
+    buffer_size=500,
+    batch_size=32,
+    eval_episodes=1,
+    epsilon_finish=1.0,  # value-based: uniform exploration throughout (the QTRAN paper's protocol)
+    alpha_anneal_steps=4_000,
+    target_update_interval=40,
+)
+
+
+def greedy_payoffs(algo: str, seeds: int, **overrides) -> list[float]:
+    """Train ``algo`` with ``seeds`` vmapped seeds; ``->`` each seed's final greedy payoff."""
+    config = Config(algo=algo, seeds=seeds, **(MATRIX_CONFIG | overrides))
+    init, step, plan = make_train(config)
+    carry = jax.jit(jax.vmap(init))(seed_keys(config))
+    step = jax.jit(jax.vmap(step))
+    for _ in range(plan.n_chunks):
+        carry, metrics = step(carry)
+    return [float(x) for x in np.asarray(metrics["eval_return"])]
+
+
+def critic_fit_error(algo: str, seed: int = 0) -> float:
+    """Max abs error over the 9 joint actions of the critic regressed on random joint actions."""
+    env = envs.make("games:matrix")
+    predict, _ = fit_joint_critic(
+        Config(algo=algo, env="games:matrix"), env, jax.random.PRNGKey(seed)
+    )
+    joint = np.array([[a, b] for a in range(3) for b in range(3)])
+    q = np.asarray(predict(jax.nn.one_hot(joint, 3)))
+    return float(np.max(np.abs(q - np.asarray(env.payoff).reshape(-1))))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--algos", default=",".join(ALGOS))
+    parser.add_argument("--seeds", type=int, default=4)
+    args = parser.parse_args()
+    out = {}
+    for algo in args.algos.split(","):
+        row = {"greedy_payoff_per_seed": greedy_payoffs(algo, args.seeds)}
+        if Config(algo=algo).family == "mac":
+            row["critic_fit_max_abs_error"] = critic_fit_error(algo)
+        out[algo] = row
+        print(json.dumps({algo: row}), flush=True)
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
