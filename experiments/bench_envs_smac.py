@@ -20,19 +20,29 @@ import jax
 import jax.numpy as jnp
 
 import envs
+import envs.smac
 from envs.core import AutoReset
 
 MAPS = ("3s_vs_5z", "8m")
 BATCHES = (1, 64, 1024)
 
 
-def _time(fn, *args) -> tuple[float, float]:
-    """``(compile_and_first_run_s, run_s)`` of a jitted function."""
+def _time(fn, *args, repeats: int = 3) -> tuple[float, float]:
+    """``(compile_and_first_run_s, best_run_s)`` of a jitted function."""
     t0 = time.perf_counter()
     jax.block_until_ready(fn(*args))
-    t1 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    return t1 - t0, time.perf_counter() - t1
+    compile_s = time.perf_counter() - t0
+    runs = []
+    for _ in range(repeats):
+        t1 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        runs.append(time.perf_counter() - t1)
+    return compile_s, min(runs)
+
+
+def steps_for(n_envs: int, min_env_steps: int) -> int:
+    """Rollout length: at least 128 steps and ``min_env_steps`` env steps in all."""
+    return max(128, -(-min_env_steps // n_envs))
 
 
 def ours(map_name: str, n_envs: int, n_steps: int) -> dict:
@@ -96,19 +106,43 @@ def smax(map_name: str, n_envs: int, n_steps: int) -> dict | None:
     return {"steps_per_s": n_envs * n_steps / run_s, "compile_s": compile_s, "run_s": run_s}
 
 
-def main(maps=MAPS, batches=BATCHES, n_steps: int = 128) -> dict:
+def focus_fire_win_rates(maps=tuple(envs.smac.MAPS), n_episodes: int = 64, seed: int = 0) -> dict:
+    """Win rate, mean return and length of ``envs.smac.focus_fire_policy`` per map."""
+    from envs.smac import evaluate, focus_fire_policy
+
+    out = {}
+    for map_name in maps:
+        env = envs.make(f"smac:{map_name}")
+        t0 = time.perf_counter()
+        res = jax.jit(lambda k, env=env: evaluate(env, focus_fire_policy, k, n_episodes))(
+            jax.random.PRNGKey(seed)
+        )
+        out[map_name] = {
+            "win_rate": float(res["won"].mean()),
+            "mean_return": float(res["return"].mean()),
+            "mean_length": float(res["length"].mean()),
+            "episodes": n_episodes,
+            "wall_s": time.perf_counter() - t0,
+        }
+        print(json.dumps({map_name: out[map_name]}), flush=True)
+    return out
+
+
+def main(maps=MAPS, batches=BATCHES, min_env_steps: int = 65536) -> dict:
     """Run the benchmark and return (and print) the results as a JSON-able dict."""
     results = {
         "platform": platform.platform(),
         "device": str(jax.devices()[0]),
         "jax": jax.__version__,
-        "steps_per_rollout": n_steps,
-        "note": "env steps/s = n_envs * steps / wall time of one jitted rollout (after compile)",
+        "note": "env steps/s = n_envs * steps / best wall time of 3 jitted rollouts "
+        "(after compile); random available actions, auto-reset",
         "results": [],
     }
     for map_name in maps:
         for n_envs in batches:
-            row = {"map": map_name, "n_envs": n_envs, "ours": ours(map_name, n_envs, n_steps)}
+            n_steps = steps_for(n_envs, min_env_steps)
+            row = {"map": map_name, "n_envs": n_envs, "steps": n_steps}
+            row["ours"] = ours(map_name, n_envs, n_steps)
             row["smax"] = smax(map_name, n_envs, n_steps)
             if row["smax"]:
                 row["speedup_vs_smax"] = row["ours"]["steps_per_s"] / row["smax"]["steps_per_s"]
@@ -122,6 +156,13 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--maps", nargs="+", default=list(MAPS))
     parser.add_argument("--batches", nargs="+", type=int, default=list(BATCHES))
-    parser.add_argument("--steps", type=int, default=128)
+    parser.add_argument("--min-env-steps", type=int, default=65536)
+    parser.add_argument(
+        "--focus-fire", type=int, default=0, metavar="EPISODES",
+        help="instead, report focus-fire win rates on all six maps over EPISODES episodes",
+    )  # fmt: skip
     args = parser.parse_args()
-    main(tuple(args.maps), tuple(args.batches), args.steps)
+    if args.focus_fire:
+        print(json.dumps(focus_fire_win_rates(n_episodes=args.focus_fire), indent=1))
+    else:
+        main(tuple(args.maps), tuple(args.batches), args.min_env_steps)

@@ -9,7 +9,7 @@ import pytest
 
 import envs
 from envs.core import AutoReset
-from envs.smac import MAPS, SMAC, focus_fire_policy
+from envs.smac import MAPS, SMAC, evaluate, focus_fire_policy
 from envs.smac import simulation as S
 from envs.smac import units as U
 
@@ -293,34 +293,11 @@ def test_loss_without_bonus(env_cache):
     assert bool(done) and not bool(info["won"]) and float(reward) == 0.0
 
 
-def _episode(env, key):
-    """One focus-fire episode: (return, won, length)."""
-    _, state = env.reset(key)
-
-    def body(carry, k):
-        state, done, ret, won, length = carry
-        _, nxt, r, d, info = env.step(k, state, focus_fire_policy(env, state))
-        state = jax.tree.map(lambda a, b: jnp.where(done, a, b), state, nxt)
-        return (
-            state,
-            done | d,
-            ret + jnp.where(done, 0.0, r),
-            won | (~done & info["won"]),
-            length + (~done),
-        ), None
-
-    init = (state, jnp.bool_(False), jnp.float32(0), jnp.bool_(False), jnp.int32(0))
-    carry, _ = jax.lax.scan(body, init, jax.random.split(key, env.max_steps))
-    return carry[2], carry[3], carry[4]
-
-
 def test_focus_fire_8m_max_return_and_win_rate(env_cache):
     """Marines don't regenerate: every won 8m episode returns exactly 20; others less."""
     env = get_env(env_cache, "8m")
-    ret, won, length = jax.jit(jax.vmap(lambda k: _episode(env, k)))(
-        jax.random.split(jax.random.PRNGKey(0), 64)
-    )
-    ret, won = np.asarray(ret), np.asarray(won)
+    out = jax.jit(lambda k: evaluate(env, focus_fire_policy, k, 64))(jax.random.PRNGKey(0))
+    ret, won, length = (np.asarray(out[k]) for k in ("return", "won", "length"))
     assert 0.5 < won.mean() <= 1.0
     np.testing.assert_allclose(ret[won], 20.0, rtol=1e-4)
     assert np.all(ret[~won] < 20.0)
@@ -329,11 +306,10 @@ def test_focus_fire_8m_max_return_and_win_rate(env_cache):
 
 def test_focus_fire_3s_vs_5z_sanity(env_cache):
     env = get_env(env_cache, "3s_vs_5z")
-    ret, won, _ = jax.jit(jax.vmap(lambda k: _episode(env, k)))(
-        jax.random.split(jax.random.PRNGKey(0), 16)
-    )
-    assert 0.0 <= float(np.mean(won)) <= 1.0
-    assert np.all((np.asarray(ret) >= 0) & (np.asarray(ret) <= 20.0 + 1e-3))
+    out = jax.jit(lambda k: evaluate(env, focus_fire_policy, k, 16))(jax.random.PRNGKey(0))
+    ret, won = np.asarray(out["return"]), np.asarray(out["won"])
+    assert 0.0 <= won.mean() <= 1.0
+    assert np.all((ret >= 0) & (ret <= 20.0 + 1e-3))
 
 
 @pytest.mark.parametrize("name", sorted(SMAC_SIZES))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import jax
 import jax.numpy as jnp
 
@@ -53,3 +55,35 @@ def focus_fire_policy(env: SMAC, state: SMACState) -> Array:
     care = jnp.where(jnp.any(heal_ok, 1), N_NO_ATTACK + patient, follow)
     actions = jnp.where(healer, care, fight)
     return jnp.where(alive[:n], actions, 0).astype(jnp.int32)
+
+
+def evaluate(
+    env: SMAC, policy: Callable[[SMAC, SMACState], Array], key: Array, n_episodes: int
+) -> dict[str, Array]:
+    """Run ``n_episodes`` vmapped episodes of a deterministic team ``policy(env, state)``.
+
+    Returns per-episode ``return``, ``won`` and ``length`` (``[n_episodes]`` each). Jittable
+    (``env`` and ``policy`` static).
+    """
+
+    def episode(key: Array) -> dict[str, Array]:
+        _, state = env.reset(key)
+
+        def body(carry, k):
+            state, done, ret, won, length = carry
+            _, nxt, r, d, info = env.step(k, state, policy(env, state))
+            state = jax.tree.map(lambda a, b: jnp.where(done, a, b), state, nxt)
+            carry = (
+                state,
+                done | d,
+                ret + jnp.where(done, 0.0, r),
+                won | (~done & info["won"]),
+                length + (~done).astype(jnp.int32),
+            )
+            return carry, None
+
+        init = (state, jnp.bool_(False), jnp.float32(0), jnp.bool_(False), jnp.int32(0))
+        carry, _ = jax.lax.scan(body, init, jax.random.split(key, env.max_steps))
+        return {"return": carry[2], "won": carry[3], "length": carry[4]}
+
+    return jax.vmap(episode)(jax.random.split(key, n_episodes))

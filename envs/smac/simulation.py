@@ -12,7 +12,8 @@ movement and attacks are simultaneous):
    rest goes to HP minus armor, never below 0.5 per hit (hits applied in attacker order);
 4. everyone else with a goal moves at its speed (straight, or along a precomputed grid path
    on non-convex maps), sliding along unwalkable cells; overlapping units of one collision
-   layer are pushed apart (ground units, colossi and flyers are separate layers);
+   layer are pushed apart (ground units, colossi and flyers are separate layers) by
+   the overlaps at the start of the tick;
 5. regeneration (shields after 10 game-s without damage, zerg HP, medivac energy); deaths.
 """
 
@@ -166,16 +167,17 @@ def waypoints(next_hop: Array, pos: Array, goal: Array, use_path: Array) -> Arra
     return jnp.where((use_path & (hop >= 0))[:, None], centre, goal)
 
 
-def separate(pos: Array, radius: Array, layer: Array, alive: Array) -> Array:
-    """Push overlapping live units of the same layer apart, half the overlap each."""
-    dx, dy, dist, _ = pairwise(pos, radius)
-    n = pos.shape[0]
+def separation(
+    dx: Array, dy: Array, dist: Array, radius: Array, layer: Array, alive: Array
+) -> Array:
+    """``[U, 2]`` push that separates overlapping live units of one layer (half the overlap
+    each), from the pairwise geometry ``dx, dy, dist [U, U]`` of the start of the tick."""
+    n = dist.shape[0]
     pair = (layer[:, None] == layer[None, :]) & alive[:, None] & alive[None, :]
     pair = pair & ~jnp.eye(n, dtype=bool)
     overlap = jnp.where(pair, jax.nn.relu(radius[:, None] + radius[None, :] - dist), 0.0)
     scale = 0.5 * overlap / dist
-    push = -jnp.stack([jnp.sum(dx * scale, 1), jnp.sum(dy * scale, 1)], -1)
-    return jnp.where(alive[:, None], pos + push, pos)
+    return -jnp.stack([jnp.sum(dx * scale, 1), jnp.sum(dy * scale, 1)], -1)
 
 
 # ----- combat ----------------------------------------------------------------------------
@@ -209,7 +211,11 @@ def apply_damage(
     Returns ``(health [T], shield [T], damaged [T] bool)``.
     """
     raw = hits * dmg
-    before = jnp.cumsum(raw, axis=0) - raw
+    # before[a, t]: damage of the volleys of attackers a' < a on t (a lower-triangular sum)
+    n = raw.shape[0]
+    tri = jnp.asarray(np.tri(n, k=-1, dtype=np.float32))
+    # (cumsum is slow on CPU; a tiny dot is slow unbatched: broadcast-sum for small maps)
+    before = jnp.sum(tri[:, :, None] * raw[None], 1) if n <= 24 else tri @ raw
     s0 = jax.nn.relu(shield[None, :] - before)
 
     def one_hit(s: Array, active: Array) -> tuple[Array, Array]:
@@ -239,14 +245,14 @@ def tick(sim: Sim, w: World, jitter: Array) -> World:
     healer = jnp.asarray(ro.healer)
     n = sim.n_units
     alive = w.alive
-    _, _, _, edge = pairwise(w.pos, radius)
+    dx, dy, dist, edge = pairwise(w.pos, radius)
 
     target, dest = enemy_orders(sim, w, edge)
     t_idx = jnp.clip(target, 0)
     pick = jax.nn.one_hot(t_idx, n, dtype=jnp.float32)  # [U, U]: row a selects its target
 
     def of_target(x: Array) -> Array:  # x[target[a]] for every a, as a masked reduction
-        return pick @ x
+        return jnp.sum(pick * x[None, :], 1)
 
     has_t = (target >= 0) & alive & (of_target(alive.astype(jnp.float32)) > 0)
     valid_attack = has_t & (jnp.sum(pick * jnp.asarray(sim.can_target), 1) > 0)
@@ -281,7 +287,7 @@ def tick(sim: Sim, w: World, jitter: Array) -> World:
         amount = jnp.minimum(U.HEAL_RATE * DT, w.energy * U.HEAL_HP_PER_ENERGY)
         heal = jnp.where(heal_ok, jnp.minimum(amount, of_target(max_hp) - t_health), 0.0)
         energy = w.energy - heal / U.HEAL_HP_PER_ENERGY
-        health = health + heal @ pick
+        health = health + jnp.sum(pick * heal[:, None], 0)
         energy = jnp.where(healer, jnp.minimum(energy + U.ENERGY_REGEN * DT, U.ENERGY_MAX), energy)
     valid = valid_attack | valid_heal
     cooldown = jnp.where(fire, jnp.asarray(ro.cooldown) + jitter, jnp.maximum(w.cooldown - DT, 0.0))
@@ -290,7 +296,8 @@ def tick(sim: Sim, w: World, jitter: Array) -> World:
     chase = valid & ~in_reach
     goes = (w.order == ORDER_MOVE) | (w.order == ORDER_ATTACK_MOVE)
     moving = alive & (chase | (goes & ~valid))
-    goal = jnp.where(chase[:, None], of_target(w.pos), dest)
+    t_pos = jnp.stack([of_target(w.pos[:, 0]), of_target(w.pos[:, 1])], -1)
+    goal = jnp.where(chase[:, None], t_pos, dest)
     remaining = jnp.where(chase, t_edge - reach + 0.05, jnp.linalg.norm(dest - w.pos, axis=-1))
     if sim.next_hop is not None:
         use_path = jnp.asarray(ro.layer == U.GROUND)
@@ -301,7 +308,8 @@ def tick(sim: Sim, w: World, jitter: Array) -> World:
     new_pos = w.pos + heading * jnp.where(moving, step, 0.0)[:, None]
     ok = sim.walk_fn()
     pos = constrain(ok, w.pos, new_pos)
-    pushed = separate(pos, radius, layer, alive)
+    # Collisions: pushed apart by the overlaps at the start of the tick (one tick of lag).
+    pushed = pos + jnp.where(alive[:, None], separation(dx, dy, dist, radius, layer, alive), 0.0)
     pos = jnp.where(ok(pushed)[:, None], pushed, pos)
 
     # Regeneration and deaths.
