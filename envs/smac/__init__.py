@@ -9,7 +9,12 @@ AI (:mod:`envs.smac.ai`); formations and terrain come from the map files
 
 Simplifications of SC2 (all deliberate; SMAC_REFERENCE.md has the facts):
 
-* Terrain: the maps' pathing grids at one-unit cells; units slide along unwalkable cells.
+* Time: SC2's game clock (16 ticks per game-s, Normal-speed stats), 8 ticks per agent step.
+  Allies act only on their orders, as SMAC's passive ``_RL`` units: a unit whose attack
+  target dies mid-step stands idle until the next step; orders are re-issued every step.
+
+* Terrain: the maps' pathing grids at one-unit cells (3s_vs_5z: the whole 32 x 32; its odd
+  flag column at x = 31 is ignored); units slide along unwalkable cells.
   No heights or vision rules (the maps switch fog off), colossi walk over cliffs (any cell
   with a height level) and over ground units, medivacs fly anywhere in the 32 x 32 map.
 * Pathing: straight lines on the convex maps; on 2c_vs_64zg ground units follow a
