@@ -11,7 +11,7 @@ together (our envs end episodes for the whole team), after which ``agents`` is e
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium
 import jax
@@ -32,7 +32,7 @@ def _gym_space(space) -> gymnasium.Space:
 class ParallelEnvAdapter(ParallelEnv):
     """``ParallelEnvAdapter(env, seed=0)``: steps ``env`` with jitted reset/step on the host."""
 
-    metadata = {"name": "ignt_jax_env", "render_modes": []}
+    metadata: ClassVar[dict] = {"name": "ignt_jax_env", "render_modes": []}
 
     def __init__(self, env: Env, seed: int = 0):
         self.env = env

@@ -156,7 +156,7 @@ class PredatorPrey(TeamView):
         if self.prey_policy == "random":
             return scripted.random_action(key, self.continuous_actions)
         a = self.base.num_adversaries
-        direction = scripted.flee_direction(state.p_pos[agent], state.p_pos[:a])
+        direction = scripted.flee_direction(state.p_pos[agent], state.p_vel[agent], state.p_pos[:a])
         return scripted.direction_to_action(direction, self.continuous_actions)
 
 
@@ -182,7 +182,7 @@ class PhysicalDeception(TeamView):
             return scripted.random_action(key, self.continuous_actions)
         n = self.base.num_agents
         direction = scripted.nearest_landmark_direction(
-            state.p_pos[agent], state.p_pos[1:n], state.p_pos[n:]
+            state.p_pos[agent], state.p_vel[agent], state.p_pos[1:n], state.p_pos[n:]
         )
         return scripted.direction_to_action(direction, self.continuous_actions)
 
