@@ -170,6 +170,15 @@ class DifferentialGame(_OneStepGame):
     def reward(self, actions: Array) -> Array:
         return self.reward_fn(actions)
 
+    def basin(self, joint_action) -> str:
+        """``"global"`` where the narrow global bump is the larger term of ``r`` at the joint
+        action ``[2]`` (gradient ascent on ``r`` from there climbs to the global optimum),
+        else ``"local"``."""
+        u = jnp.clip(jnp.asarray(joint_action, jnp.float32).reshape(2), self.low, self.high)
+        g = gaussian_bump(u, self.global_value, self.global_optimum, self.global_sigma)
+        loc = gaussian_bump(u, self.local_value, self.local_optimum, self.local_sigma)
+        return "global" if float(g) > float(loc) else "local"
+
     def avail_actions(self, state: GameState) -> Array:
         """Continuous actions have no mask: all-True ``[N, 1]`` (so that ``AutoReset`` works)."""
         del state

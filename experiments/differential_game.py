@@ -1,0 +1,105 @@
+"""The continuous two-agent differential game: where each seed's final joint action ends.
+
+    python experiments/differential_game.py [--algos vdn_ignt,vdn_mac] [--seeds 4]
+
+Prints JSON: per algorithm and seed, the final deterministic joint action (env units), its
+reward, and whether it lies in the global optimum's basin (the region where the narrow global
+bump is the larger of the two, so that gradient ascent on r climbs to (5, 5)) or the local one.
+Also the R² of each critic regressed onto the reward surface.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from ignt_jax.algos.registry import make_algorithm
+from ignt_jax.config import Config
+from ignt_jax.critic_fit import fit_joint_critic, sample_joint_actions
+from ignt_jax.loop import make_train, seed_keys
+from ignt_jax.rollout import to_env_actions
+
+DIFFERENTIAL_CONFIG = dict(
+    env="games:differential",
+    total_steps=8_000,
+    eval_interval=2_000,
+    n_envs=8,
+    buffer_size=500,
+    batch_size=32,
+    eval_episodes=1,
+    alpha_start=0.2,
+    alpha_finish=0.01,
+    alpha_anneal_steps=4_000,
+    target_update_interval=40,
+)
+
+
+def final_joint_actions(algo: str, seeds: int, **overrides) -> list[dict]:
+    """Train with vmapped seeds; each seed's deterministic joint action, reward and basin."""
+    config = Config(algo=algo, seeds=seeds, **(DIFFERENTIAL_CONFIG | overrides))
+    env = envs.make(config.env)
+    init, step, plan = make_train(config, env)
+    carry = jax.jit(jax.vmap(init))(seed_keys(config))
+    step = jax.jit(jax.vmap(step))
+    for _ in range(plan.n_chunks):
+        carry, _ = step(carry)
+    algo_fns = make_algorithm(config, env)
+    obs, state = env.reset(jax.random.PRNGKey(0))
+
+    def deterministic(params):
+        actions, _ = algo_fns.act(
+            params,
+            algo_fns.init_hidden(1),
+            obs[None],
+            jnp.zeros((1, env.num_agents, env.action_dim)),
+            env.avail_actions(state)[None],
+            jax.random.PRNGKey(0),
+            jnp.int32(0),
+            False,
+        )
+        return to_env_actions(env, actions[0])[0]
+
+    joint = np.asarray(jax.vmap(deterministic)(carry.learner.params))  # [S, N, 1]
+    out = []
+    for k in range(seeds):
+        u = joint[k, :, 0]
+        out.append(
+            {
+                "seed": config.seed + k,
+                "joint_action": [round(float(x), 3) for x in u],
+                "reward": float(env.reward_fn(jnp.asarray(u))),
+                "basin": env.basin(u),
+            }
+        )
+    return out
+
+
+def critic_r2(algo: str, seed: int = 0, **overrides) -> float:
+    """R² of the critic regressed on uniformly random joint actions, on fresh samples."""
+    env = envs.make("games:differential")
+    config = Config(algo=algo, env="games:differential", **overrides)
+    predict, _ = fit_joint_critic(config, env, jax.random.PRNGKey(seed), steps=6000)
+    u, actions = sample_joint_actions(env, jax.random.PRNGKey(1000 + seed), 4000)
+    r = jax.vmap(env.reward_fn)(actions[..., 0])
+    q = predict(u)
+    return float(1.0 - jnp.mean((q - r) ** 2) / jnp.var(r))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--algos", default="vdn_ignt,vdn_mac,qmix_ignt,qtran_ignt")
+    parser.add_argument("--seeds", type=int, default=4)
+    args = parser.parse_args()
+    out = {}
+    for algo in args.algos.split(","):
+        out[algo] = {"critic_r2": critic_r2(algo), "seeds": final_joint_actions(algo, args.seeds)}
+        print(json.dumps({algo: out[algo]}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
