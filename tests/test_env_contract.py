@@ -79,7 +79,10 @@ def test_jit_vmap_shapes(name):
     assert env.obs_dim == max(s.shape[0] for s in env.agent_observation_spaces)
 
 
-@pytest.mark.parametrize("name", MPE_NAMES)
+# the raw scenarios' flags are compared with MPE2's at every step in test_mpe_parity.py
+@pytest.mark.parametrize(
+    "name", ["mpe:cooperative_navigation", "mpe:predator_prey", "mpe:physical_deception"]
+)
 def test_mpe_episode_is_truncated_at_max_steps(name):
     env = envs.make(name)
     assert env.max_steps == 25  # MPE2's max_cycles; not JaxMARL's 26

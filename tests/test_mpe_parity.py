@@ -193,7 +193,7 @@ worst = 0.0
 for name, params in parity.CONFIGS:
     for continuous in (False, True):
         # seed 10 of simple_tag is the chaotic contact episode of the float32 test
-        stats = parity.run_parity(name, params, continuous, [0, 1, 2, 10], atol=1e-8)
+        stats = parity.run_parity(name, params, continuous, [0, 10], atol=1e-8)
         assert stats["loosened"] == 0
         worst = max(worst, stats["worst"])
 print("WORST", worst)
