@@ -197,11 +197,8 @@ class MPEEnv(Env):
 
     def observations(self, state: MPEState) -> jax.Array:
         """``[N, obs_dim]`` float32, each row zero-padded to the widest observation."""
-        width = self.obs_dim if hasattr(self, "_obs_spaces") else None
-        groups = self.observe(state)
-        if width is None:
-            width = max(g.shape[1] for g in groups)
-        rows = [jnp.pad(g, ((0, 0), (0, width - g.shape[1]))) for g in groups]
+        width = self.obs_dim
+        rows = [jnp.pad(g, ((0, 0), (0, width - g.shape[1]))) for g in self.observe(state)]
         return jnp.concatenate(rows, axis=0).astype(jnp.float32)
 
     def global_state(self, state: MPEState) -> jax.Array:
