@@ -178,5 +178,5 @@ def test_random_opponents_use_the_key():
     for policy, distinct in (("random", 5), ("flee", 1)):
         env = PredatorPrey(prey_policy=policy)
         _, s = env.reset(jax.random.PRNGKey(0))
-        vel = jax.vmap(lambda k, env=env, s=s: env.step(k, s, a)[1].p_vel[3])(keys)
+        vel = jax.jit(jax.vmap(lambda k, env=env, s=s: env.step(k, s, a)[1].p_vel[3]))(keys)
         assert len({tuple(np.round(np.asarray(v), 6)) for v in vel}) == distinct
