@@ -3,7 +3,7 @@ import os
 # Tests run on the CPU; keep XLA from grabbing every core's worth of threads per process.
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
-import jax  # noqa: E402
+import jax
 
 # Many tests compile the same training programs: share compiled executables across tests
 # and test processes through XLA's persistent cache.
