@@ -355,3 +355,39 @@ def test_jit_vmap_512_envs(env_cache):
     assert info["agent_rewards"].shape == (512, 8)
     assert info["final_obs"].shape == (512, 8, 80)
     assert np.all(np.isfinite(np.asarray(obs)))
+
+
+def test_ravine_paths_go_round_the_cliff():
+    """2c_vs_64zg: ground paths from the lings' spawn to the plateau avoid the wall."""
+    from envs.smac.maps import next_hop_table, terrain
+
+    walk, cliff = terrain("ravine")
+    assert not walk[16, 12] and cliff[16, 12]  # the cliff: colossi only
+    hop = next_hop_table("ravine")
+    cell, goal, path = 16 * 32 + 9, 16 * 32 + 16, []
+    while cell >= 0 and len(path) < 100:
+        path.append((cell // 32, cell % 32))
+        cell = int(hop[cell, goal])
+    assert path[-1] == (16, 16) or abs(path[-1][0] - 16) + abs(path[-1][1] - 16) <= 1
+    assert all(walk[x, y] for x, y in path)
+    assert any(x <= 3 or x >= 28 for x, _ in path)  # round an end of the wall
+
+
+def test_mmm_outcomes(env_cache):
+    """MMM maps: only medivacs left is a loss; only the enemy medivac left is a win."""
+    env = get_env(env_cache, "MMM2")
+    _, state = env.reset(jax.random.PRNGKey(0))
+    w = state.world
+    only_medivac = w.replace(health=w.health.at[:9].set(0.0))
+    lost, won, draw = env.outcome(only_medivac)
+    assert bool(lost) and not bool(won) and not bool(draw)
+    enemy_medivac = w.replace(health=w.health.at[10:21].set(0.0))
+    lost, won, _ = env.outcome(enemy_medivac)
+    assert bool(won) and not bool(lost)
+    wiped = w.replace(health=jnp.zeros_like(w.health))
+    lost, won, draw = env.outcome(wiped)
+    assert bool(lost) and not bool(draw)  # a mutual wipe is a loss on MMM maps
+    lost, won, draw = get_env(env_cache, "8m").outcome(
+        get_env(env_cache, "8m").reset(jax.random.PRNGKey(0))[1].world.replace(health=jnp.zeros(16))
+    )
+    assert bool(draw) and not bool(lost) and not bool(won)

@@ -12,18 +12,20 @@ Simplifications of SC2 (all deliberate; SMAC_REFERENCE.md has the facts):
 * Time: SC2's game clock (16 ticks per game-s, Normal-speed stats), 8 ticks per agent step.
   Allies act only on their orders, as SMAC's passive ``_RL`` units: a unit whose attack
   target dies mid-step stands idle until the next step; orders are re-issued every step.
-
 * Terrain: the maps' pathing grids at one-unit cells (3s_vs_5z: the whole 32 x 32; its odd
   flag column at x = 31 is ignored); units slide along unwalkable cells.
   No heights or vision rules (the maps switch fog off), colossi walk over cliffs (any cell
   with a height level) and over ground units, medivacs fly anywhere in the 32 x 32 map.
 * Pathing: straight lines on the convex maps; on 2c_vs_64zg ground units follow a
   precomputed 8-connected shortest grid path (cell centre to cell centre), not SC2's
-  navmesh. Collisions: overlapping units of one layer are pushed apart by half their
-  overlap each tick (no RVO/steering, no unit pushing by moving allies).
+  navmesh. Collisions: overlapping units of one layer (ground, colossi, flyers) are pushed
+  apart by half their overlap each tick, measured at the start of the tick (no RVO or
+  steering, no SC2 unit pushing).
 * Combat: all hits of a volley land on the tick the weapon fires (no damage point, projectile
   flight, zealot second-blade delay or beam sweep); cooldowns get SC2's random delay;
-  attacks are edge-to-edge ranges; a unit chases its target until in range. Damage: base +
+  attacks are edge-to-edge ranges; a unit chases its target until in range; an attack
+  order on a unit its weapon cannot hit (marauder on a medivac) leaves it standing, as
+  SC2 rejects that order. Damage: base +
   bonus per hit, shields first, armor per hit on HP with a 0.5 floor; hits on one target in
   one tick are applied in unit order. Colossus beams: instant 2.8 x 0.3 strip on the target.
 * Medivac heal: 9 HP/game-s at 1 energy per 3 HP, range 4 (edge to edge), biological

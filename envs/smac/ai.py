@@ -32,21 +32,20 @@ _FAR = 1e6
 def enemy_orders(sim: Sim, w: World, edge: Array) -> tuple[Array, Array]:
     """``(target [U], dest [U, 2])``: enemy rows replaced by the AI's choice, allies as is.
 
-    ``edge [U, U]``: edge-to-edge distances at the start of the tick.
+    ``edge [U, U]``: edge-to-edge distances at the start of the tick. Only the enemy-by-ally
+    block ``[E, N]`` (and enemy-by-enemy for a healer) is looked at.
     """
     ro = sim.roster
+    a = sim.spec.n_agents
     alive = w.alive
-    n = sim.n_units
-    rows = jnp.arange(n)
-    enemy = jnp.asarray(~ro.is_ally)
-    valid = jnp.asarray(sim.can_target) & alive[None, :]
-    threat = jnp.asarray(ro.attacker)
-    scan = jnp.asarray(ro.scan_range)[:, None]
-    attacking_me = (w.target[None, :] == rows[:, None]) & jnp.asarray(ro.is_ally & ro.attacker)[
-        None, :
-    ]
-    cand = valid & ((edge <= scan) | attacking_me)
-    score = edge + _FAR * (~threat)[None, :]
+    e_edge = edge[a:, :a]  # [E, N]
+    valid = jnp.asarray(sim.can_target[a:, :a]) & alive[None, :a]
+    threat = jnp.asarray(ro.attacker[:a])
+    scan = jnp.asarray(ro.scan_range[a:])[:, None]
+    enemy_ids = jnp.arange(a, sim.n_units)
+    attacking_me = (w.target[None, :a] == enemy_ids[:, None]) & threat[None, :]
+    cand = valid & ((e_edge <= scan) | attacking_me)
+    score = e_edge + _FAR * (~threat)[None, :]
     best = jnp.argmin(jnp.where(cand, score, jnp.inf), axis=1)
     any_cand = jnp.any(cand, axis=1)
     threat_cand = jnp.any(cand & threat[None, :], axis=1)
@@ -55,22 +54,27 @@ def enemy_orders(sim: Sim, w: World, edge: Array) -> tuple[Array, Array]:
             jnp.any(valid, 1), jnp.argmin(jnp.where(valid, score, jnp.inf), axis=1), -1
         )
     else:
-        fallback = jnp.full((n,), -1)
-    cur = jax.nn.one_hot(w.target, n, dtype=bool)  # all False for -1
-    near = (edge <= scan + U.RANGE_SLOP) | attacking_me
+        fallback = jnp.full((sim.n_units - a,), -1)
+    current = w.target[a:]
+    cur = jax.nn.one_hot(current, a, dtype=bool)  # all False for -1
+    near = (e_edge <= scan + U.RANGE_SLOP) | attacking_me
     keep = jnp.any(cur & valid & near & (threat[None, :] | ~threat_cand[:, None]), axis=1)
-    fighter = jnp.where(keep, w.target, jnp.where(any_cand, best, fallback))
+    fighter = jnp.where(keep, current, jnp.where(any_cand, best, fallback))
 
     # Enemy healers: nearest damaged biological friend; else follow the army's centroid.
-    target, dest = jnp.where(enemy, fighter, w.target), w.dest
-    if np.any(ro.healer & ~ro.is_ally):
-        max_hp = jnp.asarray(ro.health)
-        hurt = jnp.asarray(sim.can_heal) & (alive & (w.health < max_hp))[None, :]
-        heal_t = jnp.where(jnp.any(hurt, 1), jnp.argmin(jnp.where(hurt, edge, jnp.inf), axis=1), -1)
-        army = jnp.asarray(~ro.is_ally & ~ro.healer) & alive
-        centroid = jnp.sum(w.pos * army[:, None], 0) / jnp.maximum(jnp.sum(army), 1)
-        centroid = jnp.where(jnp.any(army), centroid, w.pos.mean(0))
-        enemy_healer = jnp.asarray(ro.healer & ~ro.is_ally)
-        target = jnp.where(enemy_healer, heal_t, target)
-        dest = jnp.where(enemy_healer[:, None], centroid[None, :], dest)
+    dest = w.dest
+    healer = ro.healer[a:]
+    if np.any(healer):
+        max_hp = jnp.asarray(ro.health[a:])
+        hurt = jnp.asarray(sim.can_heal[a:, a:]) & (alive[a:] & (w.health[a:] < max_hp))[None]
+        nearest = jnp.argmin(jnp.where(hurt, edge[a:, a:], jnp.inf), axis=1)
+        heal_t = jnp.where(jnp.any(hurt, 1), a + nearest, -1)
+        army = jnp.asarray(~healer) & alive[a:]
+        pos = w.pos[a:]
+        centroid = jnp.sum(pos * army[:, None], 0) / jnp.maximum(jnp.sum(army), 1)
+        centroid = jnp.where(jnp.any(army), centroid, pos.mean(0))
+        fighter = jnp.where(jnp.asarray(healer), heal_t, fighter)
+        e_dest = jnp.where(jnp.asarray(healer)[:, None], centroid[None, :], dest[a:])
+        dest = dest.at[a:].set(e_dest)
+    target = w.target.at[a:].set(fighter.astype(w.target.dtype))
     return target, dest
