@@ -79,12 +79,20 @@ def make_train(
     plan = make_plan(config, env)
 
     def init(key: Array) -> TrainCarry:
-        key_learner, key_example, key_carry = jax.random.split(key, 3)
+        key_learner, key_carry = jax.random.split(key)
         learner = algo.init(key_learner)
-        example = run_episodes(
-            env, algo.act, algo.init_hidden, learner.params, key_example, 1, jnp.int32(0), True
+        # The replay's shapes come from an abstract rollout: nothing is compiled or run for it.
+        example = jax.eval_shape(
+            lambda params, key: run_episodes(
+                env, algo.act, algo.init_hidden, params, key, 1, jnp.int32(0), True
+            ),
+            learner.params,
+            key_carry,
         )
-        buffer = buffer_init(jax.tree.map(lambda x: x[0], example), config.buffer_size)
+        buffer = buffer_init(
+            jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), example),
+            config.buffer_size,
+        )
         return TrainCarry(
             learner=learner,
             buffer=buffer,

@@ -34,14 +34,22 @@ from ignt_jax.loop import env_has_win, make_train, seed_keys
 from ignt_jax.metrics import MetricsWriter
 from ignt_jax.sweep import seed_sharding, shard_seeds
 
-# The short default run (a few minutes on a 2-core CPU).
+# The short default run (a few minutes on a 2-core CPU). PyMARL's SMAC settings learn slowly on
+# MPE's 25-step episodes, so this run uses Adam at 1e-3, 4 updates per iteration and a small
+# temperature (MPE's per-step rewards are about -1, and α = 0.5 would let entropy dominate).
 DEFAULTS = {
     "algo": "vdn_ignt",
     "env": "mpe:cooperative_navigation",
     "seeds": 2,
-    "total_steps": 20_000,
-    "eval_interval": 2_000,
+    "total_steps": 30_000,
+    "eval_interval": 5_000,
     "buffer_size": 1000,
+    "optimizer": "adam",
+    "lr": 1e-3,
+    "actor_lr": 1e-3,
+    "updates_per_iteration": 4,
+    "alpha_start": 0.05,
+    "alpha_finish": 0.01,
     "alpha_anneal_steps": 20_000,
 }
 

@@ -1,0 +1,40 @@
+"""Short learning runs with thresholds taken from measured runs."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from ignt_jax.config import Config
+from ignt_jax.loop import make_train, seed_keys
+from ignt_jax.rollout import run_episodes
+from ignt_jax.train import DEFAULTS
+
+
+def random_policy_return(env_name: str, episodes: int = 1024) -> float:
+    env = envs.make(env_name)
+
+    def act(params, hidden, obs, last_action, avail, key, t_env, explore):
+        return jax.random.categorical(key, jnp.where(avail, 0.0, -jnp.inf), axis=-1), hidden
+
+    ep = jax.jit(
+        lambda key: run_episodes(
+            env, act, lambda b: jnp.zeros((b, 1)), None, key, episodes, jnp.int32(0), True
+        )
+    )(jax.random.PRNGKey(0))
+    return float(jnp.mean(ep.episode_return))
+
+
+def test_default_run_improves_cooperative_navigation_over_random():
+    """Measured: random policy -26.2 (1024 episodes, s.e. 0.25); the default vdn_ignt run
+    (30k env steps, 2 seeds) ends at a mean greedy return of -21.0. Threshold: random + 2.5."""
+    config = Config(**DEFAULTS)
+    init, step, plan = make_train(config)
+    carry = jax.jit(jax.vmap(init))(seed_keys(config))
+    step = jax.jit(jax.vmap(step))
+    for _ in range(plan.n_chunks):
+        carry, metrics = step(carry)
+    final = float(np.mean(metrics["eval_return"]))
+    baseline = random_policy_return(config.env)
+    assert baseline < -24.0
+    assert final >= baseline + 2.5, (final, baseline)
