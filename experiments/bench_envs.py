@@ -147,15 +147,23 @@ def family_mpe(batch_sizes) -> dict:
     }
 
 
-FAMILIES: dict[str, Callable[..., dict]] = {"mpe": family_mpe}
+def family_smac(batch_sizes) -> dict:
+    """SMAC-style maps 3s_vs_5z and 8m against JaxMARL's SMAX (``bench_envs_smac.py``)."""
+    import bench_envs_smac  # beside this file (the script's directory is on sys.path)
+
+    return bench_envs_smac.main(batches=[b for b in batch_sizes if b <= 1024])
+
+
+FAMILIES: dict[str, Callable[..., dict]] = {"mpe": family_mpe, "smac": family_smac}
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--family", default="mpe", choices=sorted(FAMILIES))
+    parser.add_argument("--family", default="mpe", choices=[*sorted(FAMILIES), "all"])
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=list(DEFAULT_BATCH_SIZES))
     args = parser.parse_args(argv)
-    result = FAMILIES[args.family](args.batch_sizes)
+    families = sorted(FAMILIES) if args.family == "all" else [args.family]
+    result = {name: FAMILIES[name](args.batch_sizes) for name in families}
     result["device"] = str(jax.devices()[0])
     result["jax"] = jax.__version__
     print(json.dumps(result, indent=2, default=float))
