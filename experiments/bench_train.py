@@ -228,6 +228,69 @@ def jaxmarl_steps(total_timesteps: int) -> int:
     return (total_timesteps // per_update) * per_update
 
 
+# Run inside the JaxMARL python: imports the baseline script from the checkout (nothing of it
+# is copied here), builds its config as Hydra would (config.yaml merged with alg/ql_rnn_mpe.yaml),
+# and times trace, XLA compile and the run of jit(vmap(train)) apart.
+PEER_TIMER = r"""
+import json, sys, time, resource
+import yaml, jax
+repo, total, seed = sys.argv[1], int(float(sys.argv[2])), int(sys.argv[3])
+qdir = repo + "/baselines/QLearning"
+sys.path.insert(0, qdir)
+import qmix_rnn
+base = yaml.safe_load(open(qdir + "/config/config.yaml"))
+alg = yaml.safe_load(open(qdir + "/config/alg/ql_rnn_mpe.yaml"))
+config = {**base, **alg, "TOTAL_TIMESTEPS": total, "SEED": seed, "NUM_SEEDS": 1,
+          "WANDB_MODE": "disabled", "SAVE_PATH": None}
+env, _ = qmix_rnn.env_from_config(dict(config))
+rngs = jax.random.split(jax.random.PRNGKey(seed), 1)
+t0 = time.perf_counter()
+lowered = jax.jit(jax.vmap(qmix_rnn.make_train(config, env))).lower(rngs)
+t1 = time.perf_counter()
+compiled = lowered.compile()
+t2 = time.perf_counter()
+out = jax.block_until_ready(compiled(rngs))
+t3 = time.perf_counter()
+print(json.dumps({"trace_s": t1 - t0, "xla_compile_s": t2 - t1, "run_s": t3 - t2,
+                  "env_steps": int(out["runner_state"][0].timesteps[0]),
+                  "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def measure_peer_inprocess(
+    repo: str, python: str, total: int, seed: int, env: dict[str, str], timeout: float
+) -> dict[str, Any]:
+    """JaxMARL's train at one budget with compile and run timed apart (``PEER_TIMER``)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        child = run_child(
+            [python, "-c", PEER_TIMER, str(Path(repo).resolve()), str(total), str(seed)],
+            Path(tmp),
+            env,
+            timeout,
+        )
+    if child["rc"] != 0:
+        return {
+            "skipped": f"in-process timer failed (exit {child['rc']}): {child['stderr'][-1500:]}"
+        }
+    r = json.loads(child["stdout"].strip().splitlines()[-1])
+    return _rounded(
+        {
+            "method": "one process: .lower() / .compile() / run of jit(vmap(train)) timed apart "
+            "(run includes its evaluation every 5% on 512 envs)",
+            "total_timesteps": total,
+            "env_steps": r["env_steps"],
+            "compile_s": r["trace_s"] + r["xla_compile_s"],
+            "trace_s": r["trace_s"],
+            "xla_compile_s": r["xla_compile_s"],
+            "run_s": r["run_s"],
+            "env_steps_per_s": r["env_steps"] / r["run_s"],
+            "peak_memory_mb": round(child["maxrss_mb"], 1),
+            "process_wall_s": child["wall_s"],
+            "loadavg": child["loadavg_before"],
+        }
+    )
+
+
 def measure_peer(
     repo: str | None, python: str | None, budgets: tuple[int, int], seed: int, timeout: float
 ) -> dict[str, Any]:
@@ -244,6 +307,7 @@ def measure_peer(
         startup = run_child([python, "-c", imports], Path(tmp), env, timeout)
         if startup["rc"] != 0:
             return {"skipped": f"imports failed: {startup['stderr'][-1500:]}", "what": note}
+        inproc = measure_peer_inprocess(repo, python, budgets[-1], seed, env, timeout)
         runs = []
         for total in budgets:
             cmd = [
@@ -275,36 +339,55 @@ def measure_peer(
             )
     (small, big) = runs
     if big["wall_s"] <= small["wall_s"]:
-        return {
-            "skipped": "the larger budget did not take longer (load noise); use larger budgets",
-            "what": note,
-            "runs": runs,
-        }
+        return _peer_summary(
+            inproc,
+            {
+                "what": note,
+                "skipped": "the larger budget did not take longer (load noise)",
+                "runs": runs,
+            },
+        )
     rate = (big["env_steps"] - small["env_steps"]) / (big["wall_s"] - small["wall_s"])
     fixed = small["wall_s"] - small["env_steps"] / rate
-    return _rounded(
-        {
-            "what": note,
-            "method": (
-                "wall clock of the whole child process at two budgets; env_steps_per_s = "
-                "Δsteps/Δwall (steady, includes its evaluation every 5% on 512 envs); "
-                "fixed_cost_s = wall(small) - steps(small)/rate = startup + compile; "
-                "compile_s = fixed_cost_s - startup_s (python start + imports, timed alone)"
-            ),
-            "runs": runs,
-            "env_steps_per_s": rate,
-            "fixed_cost_s": fixed,
-            "startup_s": startup["wall_s"],
-            "compile_s": fixed - startup["wall_s"],
-            "peak_memory_mb": max(r["peak_memory_mb"] for r in runs),
-        }
+    return _peer_summary(
+        inproc,
+        _rounded(
+            {
+                "what": note,
+                "method": (
+                    "wall clock of the whole child process at two budgets; env_steps_per_s = "
+                    "Δsteps/Δwall (steady, includes its evaluation every 5% on 512 envs); "
+                    "fixed_cost_s = wall(small) - steps(small)/rate = startup + compile; "
+                    "compile_s = fixed_cost_s - startup_s (python start + imports, timed alone)"
+                ),
+                "runs": runs,
+                "env_steps_per_s": rate,
+                "fixed_cost_s": fixed,
+                "startup_s": startup["wall_s"],
+                "compile_s": fixed - startup["wall_s"],
+                "peak_memory_mb": max(r["peak_memory_mb"] for r in runs),
+            }
+        ),
     )
+
+
+def _peer_summary(inproc: dict[str, Any], two_budgets: dict[str, Any]) -> dict[str, Any]:
+    """The in-process numbers are the headline (compile apart from the run); the two-budget
+    whole-process timing of the unmodified script is the cross-check."""
+    out = {"what": two_budgets["what"], "in_process": inproc, "script_two_budgets": two_budgets}
+    for source in (inproc, two_budgets):
+        if "env_steps_per_s" in source:
+            for key in ("env_steps_per_s", "compile_s", "peak_memory_mb"):
+                out[key] = source[key]
+            out["headline_from"] = "in_process" if source is inproc else "script_two_budgets"
+            break
+    return out
 
 
 # ----- driver -----------------------------------------------------------------------------
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--algos", nargs="+", default=None, help=f"default: {' '.join(ALL_ALGOS)}")
+    parser.add_argument("--algos", nargs="*", default=None, help=f"default: {' '.join(ALL_ALGOS)}")
     parser.add_argument(
         "--steps", type=float, default=1e5, help="env steps per seed for each of our runs"
     )
@@ -341,11 +424,11 @@ def main(argv: list[str] | None = None) -> int:
 
     steps, scaling_steps = int(args.steps), int(args.scaling_steps)
     peer_budgets = tuple(sorted(int(b) for b in args.peer_steps))
-    algos = list(args.algos or ALL_ALGOS)
+    algos = list(ALL_ALGOS if args.algos is None else args.algos)
     scaling_seeds = list(args.scaling_seeds)
     if args.quick:
         steps, scaling_steps, peer_budgets = 10_000, 10_000, (10_000, 20_000)
-        algos = list(args.algos or ["vdn", "vdn_ignt"])
+        algos = ["vdn", "vdn_ignt"] if args.algos is None else list(args.algos)
         scaling_seeds = [1, 2]
     fields, mapping = jaxmarl_settings(steps, peer_budgets[-1])
     if args.quick:
