@@ -32,7 +32,7 @@ from ignt_jax.checkpoint import (
 from ignt_jax.config import Config, ConfigError
 from ignt_jax.loop import env_has_win, make_train, seed_keys
 from ignt_jax.metrics import MetricsWriter
-from ignt_jax.sweep import seed_sharding, shard_seeds
+from ignt_jax.sweep import process_seeds, seed_sharding, shard_seeds
 
 # The short default run (a few minutes on a 2-core CPU). PyMARL's SMAC settings learn slowly on
 # MPE's 25-step episodes, so this run uses Adam at 1e-3, 4 updates per iteration and a small
@@ -162,6 +162,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", help="run directory (default: runs/<algo>_<env>_<time>)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
     parser.add_argument("--quiet", action="store_true")
+    hosts = parser.add_argument_group("several hosts (each runs its own block of --seeds seeds)")
+    hosts.add_argument("--coordinator", help="host:port of process 0, for jax.distributed")
+    hosts.add_argument("--num-processes", type=int, default=1)
+    hosts.add_argument("--process-id", type=int, default=0)
     for f in dataclasses.fields(Config):
         flag = "--" + f.name.replace("_", "-")
         if f.name == "env_params":
@@ -216,6 +220,14 @@ def main(argv: list[str] | None = None) -> int:
         or args.out
         or f"runs/{config.algo}_{config.env.replace(':', '-')}_{int(time.time())}"
     )
+    if args.num_processes > 1:
+        # Seeds are independent, so hosts need no collectives: process k trains seeds
+        # seed + k*S ... seed + (k+1)*S - 1 into its own run directory.
+        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+        config = config.replace(
+            seed=process_seeds(config.seed, config.seeds, jax.process_index())[0]
+        )
+        out = str(Path(out) / f"process_{jax.process_index()}")
     run_dir = run(config, out, resume=bool(args.resume), quiet=args.quiet)
     print(
         f"results: {run_dir.resolve()} (config.json, metrics.csv, learning_curve.png, checkpoints/)"
