@@ -66,11 +66,21 @@ def others_index(n_agents: int) -> np.ndarray:
 
 
 def _mlp_pair(w: dict[str, Array], x: Array) -> tuple[Array, Array]:
-    """``g(x), h(x)`` for one bijection: ``x [..., in] -> ([..., d], [..., d])``."""
-    z = jnp.tanh(jnp.einsum("...i,kih->...kh", x, w["w1"]) + w["b1"])
-    z = jnp.tanh(jnp.einsum("...ki,kih->...kh", z, w["w2"]) + w["b2"])
-    out = jnp.einsum("...ki,kid->...kd", z, w["w3"]) + w["b3"]  # [..., 2, d]
-    return out[..., 0, :], out[..., 1, :]
+    """``g(x), h(x)`` for one bijection: ``x [..., in] -> ([..., d], [..., d])``.
+
+    The two first layers share their input, so they run as one ``[in, 2·hidden]`` matmul;
+    the later layers are two plain matmuls (batched einsums over the g/h axis are about 2x
+    slower on CPU).
+    """
+    hidden = w["w1"].shape[-1]
+    w1 = jnp.concatenate([w["w1"][0], w["w1"][1]], axis=-1)
+    b1 = jnp.concatenate([w["b1"][0], w["b1"][1]], axis=-1)
+    z = jnp.tanh(x @ w1 + b1)
+    outs = []
+    for k, zk in enumerate((z[..., :hidden], z[..., hidden:])):
+        zk = jnp.tanh(zk @ w["w2"][k] + w["b2"][k])
+        outs.append(zk @ w["w3"][k] + w["b3"][k])
+    return outs[0], outs[1]
 
 
 def _context(u: Array, others: Array, cond: Array | None) -> Array:
