@@ -6,8 +6,11 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 import jax
 
 # Many tests compile the same training programs: share compiled executables across tests
-# and test processes through XLA's persistent cache.
-jax.config.update(
-    "jax_compilation_cache_dir", os.path.join(os.path.expanduser("~"), ".cache", "ignt_jax_xla")
+# and test processes through XLA's persistent cache. IGNT_JAX_XLA_CACHE=off disables it
+# (to time a cold run); any other value is the cache directory.
+_cache = os.environ.get(
+    "IGNT_JAX_XLA_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "ignt_jax_xla")
 )
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+if _cache != "off":
+    jax.config.update("jax_compilation_cache_dir", _cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
