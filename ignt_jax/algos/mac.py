@@ -265,7 +265,7 @@ def mac_losses(
 
     u_taken = jax.nn.one_hot(ep.actions, nets.action_width) if nets.discrete else ep.actions
 
-    def values(critic, f, u, state, av, key):
+    def values(critic, f, u, state, av):
         """Joint value at ``u``, with FOP's soft values where the mixer needs them."""
         vs = None
         if config.mixer == "fop":
@@ -274,12 +274,12 @@ def mac_losses(
 
     # Critic: Eq. 12 (next actions from the current policies, values from the target critic).
     _, u_next, logp_next = policy_sample(nets, key_next, actor_out_sg[1:], avail[1:])
-    target_next = values(target_critic, target_feats[1:], u_next, ep.state[1:], avail[1:], None)
+    target_next = values(target_critic, target_feats[1:], u_next, ep.state[1:], avail[1:])
     next_v = target_next.q_jt - alpha * logp_next
     targets = jax.lax.stop_gradient(
         td_lambda_targets(ep.reward, ep.terminated, ep.mask, next_v, config.gamma, config.td_lambda)
     )
-    taken = values(params["critic"], feats[:-1], u_taken, ep.state[:-1], avail[:-1], None)
+    taken = values(params["critic"], feats[:-1], u_taken, ep.state[:-1], avail[:-1])
     metrics = {
         "td_error_abs": masked_mean(jnp.abs(taken.q_jt - targets), mask),
         "q_taken": masked_mean(taken.q_jt, mask),
@@ -288,7 +288,7 @@ def mac_losses(
     if config.mixer == "qtran":
         # The policies' modes stand in for QTRAN's greedy actions.
         _, u_opt = policy_mode(nets, actor_out_sg[:-1], avail[:-1])
-        opt = values(params["critic"], feats[:-1], u_opt, ep.state[:-1], avail[:-1], None)
+        opt = values(params["critic"], feats[:-1], u_opt, ep.state[:-1], avail[:-1])
         q = qtran_losses(
             q_jt=taken.q_jt,
             v=taken.v,
