@@ -37,6 +37,14 @@ def make_optimizer(config: Config, lr: float) -> optax.GradientTransformation:
     return optax.chain(optax.clip_by_global_norm(config.grad_clip), opt)
 
 
+def gradient_step(learner, loss_fn, optimizer: optax.GradientTransformation):
+    """One optimiser step on ``loss_fn(params) -> (loss, metrics)``: ``-> (learner, metrics)``."""
+    grads, metrics = jax.grad(loss_fn, has_aux=True)(learner.params)
+    updates, opt_state = optimizer.update(grads, learner.opt_state, learner.params)
+    params = optax.apply_updates(learner.params, updates)
+    return learner.replace(params=params, opt_state=opt_state), metrics
+
+
 def gather_actions(q: Array, actions: Array) -> Array:
     """``q [..., A]`` at integer ``actions [...]`` -> ``[...]``."""
     return jnp.take_along_axis(q, actions[..., None], axis=-1)[..., 0]

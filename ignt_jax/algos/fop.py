@@ -14,11 +14,10 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import optax
 
 from envs.core import Env
 from ignt_jax.algos.base import Algorithm, LearnerState
-from ignt_jax.algos.common import episode_inputs, gather_actions, masked_mean
+from ignt_jax.algos.common import episode_inputs, gather_actions, gradient_step, masked_mean
 from ignt_jax.algos.mac import (
     MACNets,
     actor_act,
@@ -148,24 +147,10 @@ def make_fop(config: Config, env: Env) -> Algorithm:
 
     def update(learner: LearnerState, episodes: Episode, key: Array, t_env: Array):
         ep = time_major(episodes)
-        grads, metrics = jax.grad(
-            lambda p: fop_losses(
-                nets,
-                critic_net,
-                config,
-                ent_target,
-                p,
-                learner.target_params["critic"],
-                ep,
-                key,
-                t_env,
-            ),
-            has_aux=True,
-        )(learner.params)
-        optimizer = make_optimizer_tree(config, learner.params)
-        updates, opt_state = optimizer.update(grads, learner.opt_state, learner.params)
-        params = optax.apply_updates(learner.params, updates)
-        return learner.replace(params=params, opt_state=opt_state), metrics
+        loss_fn = lambda p: fop_losses(  # noqa: E731
+            nets, critic_net, config, ent_target, p, learner.target_params["critic"], ep, key, t_env
+        )
+        return gradient_step(learner, loss_fn, make_optimizer_tree(config, learner.params))
 
     return Algorithm(
         init=init,

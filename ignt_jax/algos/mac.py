@@ -29,7 +29,7 @@ import optax
 
 from envs.core import Env
 from ignt_jax.algos.base import Algorithm, LearnerState
-from ignt_jax.algos.common import episode_inputs, make_optimizer, masked_mean
+from ignt_jax.algos.common import episode_inputs, gradient_step, make_optimizer, masked_mean
 from ignt_jax.algos.mixing import JointMixer, make_joint_mixer
 from ignt_jax.buffer import Episode, time_major
 from ignt_jax.config import Config, ConfigError
@@ -380,18 +380,10 @@ def make_mac(config: Config, env: Env) -> Algorithm:
 
     def update(learner: LearnerState, episodes: Episode, key: Array, t_env: Array):
         ep = time_major(episodes)
-        grad_fn = jax.grad(
-            lambda p: mac_losses(
-                nets, config, ent_target, p, learner.target_params["critic"], ep, key, t_env
-            ),
-            has_aux=True,
+        loss_fn = lambda p: mac_losses(  # noqa: E731
+            nets, config, ent_target, p, learner.target_params["critic"], ep, key, t_env
         )
-        grads, metrics = grad_fn(learner.params)
-        updates, opt_state = optimizer_for(learner.params).update(
-            grads, learner.opt_state, learner.params
-        )
-        params = optax.apply_updates(learner.params, updates)
-        return learner.replace(params=params, opt_state=opt_state), metrics
+        return gradient_step(learner, loss_fn, optimizer_for(learner.params))
 
     return Algorithm(
         init=init,

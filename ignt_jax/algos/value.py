@@ -13,11 +13,16 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import optax
 
 from envs.core import Env
 from ignt_jax.algos.base import Algorithm, LearnerState
-from ignt_jax.algos.common import episode_inputs, gather_actions, make_optimizer, masked_mean
+from ignt_jax.algos.common import (
+    episode_inputs,
+    gather_actions,
+    gradient_step,
+    make_optimizer,
+    masked_mean,
+)
 from ignt_jax.algos.mixing import make_joint_mixer
 from ignt_jax.buffer import Episode, time_major
 from ignt_jax.config import Config, ConfigError
@@ -143,13 +148,10 @@ def make_value(config: Config, env: Env) -> Algorithm:
     def update(learner: LearnerState, episodes: Episode, key: Array, t_env: Array):
         del key, t_env
         ep = time_major(episodes)
-        grads, metrics = jax.grad(
-            lambda p: value_loss(agent, mixer, config, n_actions, p, learner.target_params, ep),
-            has_aux=True,
-        )(learner.params)
-        updates, opt_state = optimizer.update(grads, learner.opt_state, learner.params)
-        params = optax.apply_updates(learner.params, updates)
-        return learner.replace(params=params, opt_state=opt_state), metrics
+        loss_fn = lambda p: value_loss(  # noqa: E731
+            agent, mixer, config, n_actions, p, learner.target_params, ep
+        )
+        return gradient_step(learner, loss_fn, optimizer)
 
     return Algorithm(
         init=init,
