@@ -2,6 +2,12 @@ import os
 
 # Tests run on the CPU; keep XLA from grabbing every core's worth of threads per process.
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+# Tests are dominated by compilation: XLA's backend optimisation level 1 compiles training
+# programs about 35% faster here with no measurable loss of run time (level 0 runs 2.5x slower).
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1"
+    ).strip()
 
 import jax
 

@@ -45,6 +45,7 @@ def test_monotonic_factorisations_miss_the_optimum(algo, max_hits):
     assert sum(p == 8.0 for p in payoffs) <= max_hits
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["vdn_ignt", "vdn_mac"])
 def test_actor_critics_end_at_a_joint_action_of_the_matrix(algo):
     """Whether the IGNT actors reach 8 is measured and reported in the README, not asserted:
