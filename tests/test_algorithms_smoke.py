@@ -48,7 +48,15 @@ def check_metrics(metrics: dict) -> None:
     assert np.all(metrics["nan_update"] == -1)
 
 
-@pytest.mark.parametrize("algo", ALGOS)
+# qmix_mac, qtran_mac and fop_mac differ from their *_ignt forms only by the identity transform
+# (which vdn_mac covers): slow.
+@pytest.mark.parametrize(
+    "algo",
+    [
+        pytest.param(a, marks=pytest.mark.slow) if a in ("qmix_mac", "qtran_mac", "fop_mac") else a
+        for a in ALGOS
+    ],
+)
 def test_every_algorithm_trains_on_cooperative_navigation(algo):
     check_metrics(train_two_chunks(Config(algo=algo, env="mpe:cooperative_navigation", **SMALL)))
 
