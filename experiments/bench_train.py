@@ -36,18 +36,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ignt_jax.config import ALGOS
+
 ROOT = Path(__file__).resolve().parent.parent
-ALL_ALGOS = (
-    "vdn",
-    "qmix",
-    "qtran",
-    "fop",
-    "vdn_ignt",
-    "qmix_ignt",
-    "qtran_ignt",
-    "fop_ignt",
-    "vdn_mac",
-)
+# Every algorithm except the *_mac ablations, which cost what *_ignt does without the
+# transform: vdn_mac stands for them.
+ALL_ALGOS = (*(a for a in ALGOS if not a.endswith("_mac")), "vdn_mac")
 DEFAULT_JAXMARL_PYTHON = "/work/bench-venv/bin/python"
 JAXMARL_SCRIPT = "baselines/QLearning/qmix_rnn.py"
 JAXMARL_EPISODE_STEPS = 26  # NUM_STEPS in ql_rnn_mpe: every step is a real env step (auto-reset)

@@ -82,7 +82,7 @@ def _leaf_to_numpy(path: str, leaf: Any) -> np.ndarray | None:
     )
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
+def atomic_write(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` so readers see either the old file or the whole new one."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -166,8 +166,8 @@ def save_checkpoint(
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     path = checkpoint_path(directory, step)
-    _atomic_write(_sidecar_path(path), sidecar_bytes)  # sidecar first: msgpack is the commit
-    _atomic_write(path, data)
+    atomic_write(_sidecar_path(path), sidecar_bytes)  # sidecar first: msgpack is the commit
+    atomic_write(path, data)
     _prune(directory, keep)
     return path
 
