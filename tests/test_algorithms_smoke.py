@@ -46,6 +46,8 @@ def check_metrics(metrics: dict) -> None:
     for name in ("loss", "eval_return", "train_return"):
         assert np.all(np.isfinite(metrics[name])), name
     assert np.all(metrics["nan_update"] == -1)
+    if "log_det_abs" in metrics:  # IGNT-MAC: the transform's log-determinant is 0 (Eq. 12)
+        assert np.all(metrics["log_det_abs"] < 1e-4)
 
 
 # qmix_mac, qtran_mac and fop_mac differ from their *_ignt forms only by the identity transform
