@@ -22,6 +22,15 @@ def episode_inputs(ep: Episode) -> Array:
     return agent_inputs(ep.obs, last)
 
 
+def zero_hidden(n_agents: int, hidden_dim: int):
+    """``init_hidden(batch) -> [batch, N, H]`` zeros: every learner's fresh recurrent state."""
+
+    def init_hidden(batch: int) -> Array:
+        return jnp.zeros((batch, n_agents, hidden_dim))
+
+    return init_hidden
+
+
 def masked_mean(x: Array, mask: Array) -> Array:
     """Mean of ``x`` over the entries where ``mask`` (broadcast) is set; 0 if none are."""
     mask = jnp.broadcast_to(mask, x.shape).astype(x.dtype)

@@ -17,10 +17,16 @@ import jax.numpy as jnp
 
 from envs.core import Env
 from ignt_jax.algos.base import Algorithm, LearnerState
-from ignt_jax.algos.common import episode_inputs, gather_actions, gradient_step, masked_mean
+from ignt_jax.algos.common import (
+    episode_inputs,
+    gather_actions,
+    gradient_step,
+    masked_mean,
+    zero_hidden,
+)
 from ignt_jax.algos.mac import (
     MACNets,
-    actor_act,
+    make_actor_act,
     make_nets,
     make_optimizer_tree,
     policy_sample,
@@ -138,13 +144,6 @@ def make_fop(config: Config, env: Env) -> Algorithm:
         opt_state = make_optimizer_tree(config, params).init(params)
         return LearnerState(params=params, target_params=params, opt_state=opt_state)
 
-    def init_hidden(batch: int) -> Array:
-        return jnp.zeros((batch, n, config.hidden_dim))
-
-    def act(params, hidden, obs, last_action, avail, key, t_env, explore):
-        del t_env
-        return actor_act(nets, params["actor"], hidden, obs, last_action, avail, key, explore)
-
     def update(learner: LearnerState, episodes: Episode, key: Array, t_env: Array):
         ep = time_major(episodes)
         loss_fn = lambda p: fop_losses(  # noqa: E731
@@ -154,8 +153,8 @@ def make_fop(config: Config, env: Env) -> Algorithm:
 
     return Algorithm(
         init=init,
-        init_hidden=init_hidden,
-        act=act,
+        init_hidden=zero_hidden(n, config.hidden_dim),
+        act=make_actor_act(nets),
         update=update,
         target_update_interval=config.target_update_interval,
     )

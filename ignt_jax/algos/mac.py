@@ -29,7 +29,13 @@ import optax
 
 from envs.core import Env
 from ignt_jax.algos.base import Algorithm, LearnerState
-from ignt_jax.algos.common import episode_inputs, gradient_step, make_optimizer, masked_mean
+from ignt_jax.algos.common import (
+    episode_inputs,
+    gradient_step,
+    make_optimizer,
+    masked_mean,
+    zero_hidden,
+)
 from ignt_jax.algos.mixing import JointMixer, make_joint_mixer
 from ignt_jax.buffer import Episode, time_major
 from ignt_jax.config import Config, ConfigError
@@ -228,14 +234,20 @@ def target_entropy(config: Config, env: Env) -> float:
     return -float(env.action_dim)
 
 
-def actor_act(nets: MACNets, actor_params, hidden, obs, last_action, avail, key, explore: bool):
-    """Decentralised execution: each agent's own action from its own policy."""
-    hidden, out = nets.actor.apply(actor_params, hidden, agent_inputs(obs, last_action))
-    if explore:
-        actions, _, _ = policy_sample(nets, key, out, avail)
-    else:
-        actions, _ = policy_mode(nets, out, avail)
-    return actions, hidden
+def make_actor_act(nets: MACNets):
+    """The ``act`` of an actor-critic (see ``ignt_jax.algos.base.ActFn``): decentralised
+    execution, each agent's own action from its own policy."""
+
+    def act(params, hidden, obs, last_action, avail, key, t_env, explore: bool):
+        del t_env
+        hidden, out = nets.actor.apply(params["actor"], hidden, agent_inputs(obs, last_action))
+        if explore:
+            actions, _, _ = policy_sample(nets, key, out, avail)
+        else:
+            actions, _ = policy_mode(nets, out, avail)
+        return actions, hidden
+
+    return act
 
 
 # ----- the losses -------------------------------------------------------------------------
@@ -371,13 +383,6 @@ def make_mac(config: Config, env: Env) -> Algorithm:
             params=params, target_params=params, opt_state=optimizer_for(params).init(params)
         )
 
-    def init_hidden(batch: int) -> Array:
-        return jnp.zeros((batch, env.num_agents, config.hidden_dim))
-
-    def act(params, hidden, obs, last_action, avail, key, t_env, explore):
-        del t_env
-        return actor_act(nets, params["actor"], hidden, obs, last_action, avail, key, explore)
-
     def update(learner: LearnerState, episodes: Episode, key: Array, t_env: Array):
         ep = time_major(episodes)
         loss_fn = lambda p: mac_losses(  # noqa: E731
@@ -387,8 +392,8 @@ def make_mac(config: Config, env: Env) -> Algorithm:
 
     return Algorithm(
         init=init,
-        init_hidden=init_hidden,
-        act=act,
+        init_hidden=zero_hidden(env.num_agents, config.hidden_dim),
+        act=make_actor_act(nets),
         update=update,
         target_update_interval=config.target_update_interval,
     )

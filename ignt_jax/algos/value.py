@@ -22,6 +22,7 @@ from ignt_jax.algos.common import (
     gradient_step,
     make_optimizer,
     masked_mean,
+    zero_hidden,
 )
 from ignt_jax.algos.mixing import make_joint_mixer
 from ignt_jax.buffer import Episode, time_major
@@ -133,9 +134,6 @@ def make_value(config: Config, env: Env) -> Algorithm:
         }
         return LearnerState(params=params, target_params=params, opt_state=optimizer.init(params))
 
-    def init_hidden(batch: int) -> Array:
-        return jnp.zeros((batch, n, config.hidden_dim))
-
     def act(params, hidden, obs, last_action, avail, key, t_env, explore):
         hidden, q = agent.apply(params["agent"], hidden, agent_inputs(obs, last_action))
         epsilon = 0.0
@@ -155,7 +153,7 @@ def make_value(config: Config, env: Env) -> Algorithm:
 
     return Algorithm(
         init=init,
-        init_hidden=init_hidden,
+        init_hidden=zero_hidden(n, config.hidden_dim),
         act=act,
         update=update,
         target_update_interval=config.target_update_interval,
