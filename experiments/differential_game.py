@@ -21,7 +21,7 @@ import envs
 from ignt_jax.algos.registry import make_algorithm
 from ignt_jax.config import Config
 from ignt_jax.critic_fit import fit_joint_critic, sample_joint_actions
-from ignt_jax.loop import make_train, seed_keys
+from ignt_jax.loop import train_seeds
 from ignt_jax.rollout import to_env_actions
 
 DIFFERENTIAL_CONFIG = dict(
@@ -43,11 +43,7 @@ def final_joint_actions(algo: str, seeds: int, **overrides) -> list[dict]:
     """Train with vmapped seeds; each seed's deterministic joint action, reward and basin."""
     config = Config(algo=algo, seeds=seeds, **(DIFFERENTIAL_CONFIG | overrides))
     env = envs.make(config.env)
-    init, step, plan = make_train(config, env)
-    carry = jax.jit(jax.vmap(init))(seed_keys(config))
-    step = jax.jit(jax.vmap(step))
-    for _ in range(plan.n_chunks):
-        carry, _ = step(carry)
+    carry, _ = train_seeds(config, env)
     algo_fns = make_algorithm(config, env)
     obs, state = env.reset(jax.random.PRNGKey(0))
 

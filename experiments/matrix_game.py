@@ -18,7 +18,7 @@ import numpy as np
 import envs
 from ignt_jax.config import ALGOS, Config
 from ignt_jax.critic_fit import fit_joint_critic
-from ignt_jax.loop import make_train, seed_keys
+from ignt_jax.loop import train_seeds
 
 # One-step episodes: 8 per iteration, one update each; the temperature schedule shortened to
 # the budget. Value-based learners see uniformly random joint actions (epsilon stays 1), as in
@@ -40,12 +40,8 @@ MATRIX_CONFIG = dict(
 def greedy_payoffs(algo: str, seeds: int, **overrides) -> list[float]:
     """Train ``algo`` with ``seeds`` vmapped seeds; ``->`` each seed's final greedy payoff."""
     config = Config(algo=algo, seeds=seeds, **(MATRIX_CONFIG | overrides))
-    init, step, plan = make_train(config)
-    carry = jax.jit(jax.vmap(init))(seed_keys(config))
-    step = jax.jit(jax.vmap(step))
-    for _ in range(plan.n_chunks):
-        carry, metrics = step(carry)
-    return [float(x) for x in np.asarray(metrics["eval_return"])]
+    _, history = train_seeds(config)
+    return [float(x) for x in np.asarray(history[-1]["eval_return"])]
 
 
 def critic_fit_error(algo: str, seed: int = 0) -> float:

@@ -122,6 +122,24 @@ def make_train(
     return init, step, plan
 
 
+def train_seeds(
+    config: Config, env: Env | None = None, n_chunks: int | None = None
+) -> tuple[TrainCarry, list[dict]]:
+    """Run ``config.seeds`` vmapped seeds in memory for ``n_chunks`` chunks (default: the whole
+    budget) ``-> (final carry, per-chunk metrics with [seeds] leaves, on the host)``.
+
+    The notebook / experiment counterpart of the CLI driver: no files, no checkpoints.
+    """
+    init, step, plan = make_train(config, env)
+    carry = jax.jit(jax.vmap(init))(seed_keys(config))
+    step = jax.jit(jax.vmap(step))
+    history = []
+    for _ in range(plan.n_chunks if n_chunks is None else n_chunks):
+        carry, metrics = step(carry)
+        history.append(jax.device_get(metrics))
+    return carry, history
+
+
 def iteration(
     algo: Algorithm, config: Config, env: Env, carry: TrainCarry
 ) -> tuple[TrainCarry, dict[str, Array]]:

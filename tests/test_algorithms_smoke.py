@@ -11,7 +11,7 @@ import pytest
 
 from ignt_jax.algos.registry import make_algorithm
 from ignt_jax.config import ALGOS, Config
-from ignt_jax.loop import make_train, seed_keys
+from ignt_jax.loop import train_seeds
 from ignt_jax.rollout import run_episodes
 from tests.inline_envs import CountdownEnv
 
@@ -32,12 +32,7 @@ SMALL = dict(
 
 
 def train_two_chunks(config: Config, env=None) -> dict:
-    init, step, _ = make_train(config, env)
-    carry = jax.jit(jax.vmap(init))(seed_keys(config))
-    step = jax.jit(jax.vmap(step))
-    carry, _ = step(carry)
-    carry, metrics = step(carry)
-    return jax.device_get(metrics)
+    return train_seeds(config, env, n_chunks=2)[1][-1]
 
 
 def check_metrics(metrics: dict) -> None:
@@ -81,12 +76,8 @@ def test_training_on_a_masked_env_never_takes_unavailable_actions(algo):
     replay) nor greedy evaluation may take it."""
     env = CountdownEnv(max_steps=5, terminate_at=4)
     config = Config(algo=algo, env="inline", **(SMALL | {"eval_interval": 10, "total_steps": 20}))
-    init, step, _ = make_train(config, env)
-    carry = jax.jit(jax.vmap(init))(seed_keys(config))
-    step = jax.jit(jax.vmap(step))
-    for _ in range(2):
-        carry, metrics = step(carry)
-    check_metrics(jax.device_get(metrics))
+    carry, history = train_seeds(config, env, n_chunks=2)
+    check_metrics(history[-1])
     replay = carry.buffer.data
     filled = np.asarray(replay.mask)  # [seeds, capacity, T]
     assert filled.any()

@@ -6,7 +6,7 @@ import numpy as np
 
 import envs
 from ignt_jax.config import Config
-from ignt_jax.loop import make_train, seed_keys
+from ignt_jax.loop import train_seeds
 from ignt_jax.rollout import run_episodes
 from ignt_jax.train import DEFAULTS
 
@@ -29,12 +29,8 @@ def test_default_run_improves_cooperative_navigation_over_random():
     """Measured: random policy -26.2 (1024 episodes, s.e. 0.25); the default vdn_ignt run
     (30k env steps, 2 seeds) ends at a mean greedy return of -21.0. Threshold: random + 2.5."""
     config = Config(**DEFAULTS)
-    init, step, plan = make_train(config)
-    carry = jax.jit(jax.vmap(init))(seed_keys(config))
-    step = jax.jit(jax.vmap(step))
-    for _ in range(plan.n_chunks):
-        carry, metrics = step(carry)
-    final = float(np.mean(metrics["eval_return"]))
+    _, history = train_seeds(config)
+    final = float(np.mean(history[-1]["eval_return"]))
     baseline = random_policy_return(config.env)
     assert baseline < -24.0
     assert final >= baseline + 2.5, (final, baseline)

@@ -7,12 +7,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import jax
 import numpy as np
 import pytest
 
 from ignt_jax.config import Config
-from ignt_jax.loop import make_train, seed_keys
+from ignt_jax.loop import train_seeds
 from ignt_jax.train import TrainingDiverged, check_finite, run
 
 # A tiny run: 2-agent spread, 2 envs x 25 steps per iteration, 2 iterations per chunk.
@@ -37,14 +36,7 @@ def read_rows(run_dir: Path) -> list[dict]:
 
 
 def run_chunks(config: Config, n_chunks: int):
-    init, step, _ = make_train(config)
-    carry = jax.jit(jax.vmap(init))(seed_keys(config))
-    step = jax.jit(jax.vmap(step))
-    out = []
-    for _ in range(n_chunks):
-        carry, metrics = step(carry)
-        out.append(jax.device_get(metrics))
-    return out
+    return train_seeds(config, n_chunks=n_chunks)[1]
 
 
 @pytest.fixture(scope="module")
