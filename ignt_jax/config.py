@@ -76,6 +76,8 @@ class Config:
     alpha_finish: float = 0.05
     alpha_anneal_steps: int = 50_000
     target_entropy_scale: float = 0.5  # auto: target = scale * max entropy (discrete)
+    # ----- critics (actor-critics): 0 = as X's reference, 2 for FOP's structure, 1 otherwise
+    critics: int = 0  # or 1, or 2 (targets and actors use the minimum, as in FOP / SAC)
     # ----- the IGNT transform
     transform: str = "ignt"  # "ignt" or "identity"; set by the algo name unless given
     transform_passes: int = 1
@@ -108,6 +110,14 @@ class Config:
         """``*_mac`` runs IGNT-MAC without the transform (the ablation); ``*_ignt`` uses the
         ``transform`` field (``ignt`` by default)."""
         return "identity" if self.algo.endswith("_mac") else self.transform
+
+    @property
+    def n_critics(self) -> int:
+        """How many critics an actor-critic trains (``critics``, or X's reference: FOP and
+        FOP+IGNT have two, IGNT-MAC with the other mixers one)."""
+        if self.critics:
+            return self.critics
+        return 2 if self.mixer == "fop" else 1
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -189,6 +199,13 @@ def _validate(c: Config) -> None:
         "target_entropy_scale",
         c.target_entropy_scale,
         "in (0, 1]",
+    )
+    _check(c.critics in (0, 1, 2), "critics", c.critics, "0 (the algorithm's reference), 1 or 2")
+    _check(
+        c.family != "value" or c.critics in (0, 1),
+        "critics",
+        c.critics,
+        f"0 or 1 for {c.algo!r} (a value-based method trains one Q-network)",
     )
     _check(c.optimizer in ("rmsprop", "adam"), "optimizer", c.optimizer, "'rmsprop' or 'adam'")
     _check(c.alpha_mode in ("anneal", "auto"), "alpha_mode", c.alpha_mode, "'anneal' or 'auto'")

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import optax
 
 from envs.core import Env
-from ignt_jax.algos.mac import init_params, joint_value, make_nets, own_action_values
+from ignt_jax.algos.mac import init_critic, joint_value, make_nets, own_action_values
 from ignt_jax.config import Config
 from ignt_jax.networks import agent_inputs
 
@@ -55,7 +55,7 @@ def fit_joint_critic(
     """
     nets = make_nets(config, env)
     key_init, key_data = jax.random.split(key)
-    critic = init_params(nets, key_init, env.obs_dim, env.state_dim)["critic"]
+    critic = init_critic(nets, key_init, env.obs_dim, env.state_dim)
     obs, state = env.reset(jax.random.PRNGKey(0))
     global_state = env.global_state(state)
     x = agent_inputs(obs, jnp.zeros((env.num_agents, nets.action_width)))

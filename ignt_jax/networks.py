@@ -11,6 +11,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from ignt_jax.recurrence import gru_sequence
+
 Array = jax.Array
 
 
@@ -56,14 +58,38 @@ def agent_inputs(obs: Array, last_action: Array) -> Array:
 def unroll(module: RecurrentAgent, params, inputs: Array, h0: Array) -> tuple[Array, Array]:
     """Run a recurrent agent over time: ``inputs [T, ..., in]``, ``h0 [..., H]`` ->
     ``(outputs [T, ..., out], hiddens [T, ..., H])`` where ``hiddens[t]`` is the state after
-    step ``t``."""
+    step ``t``.
 
-    def one_step(h, x):
-        h, out = module.apply(params, h, x)
-        return h, (out, h)
+    The same numbers as ``lax.scan`` over ``module.apply``, computed with the embedding, the
+    GRU's input projections and the head outside the loop and a hand-written BPTT
+    (:func:`ignt_jax.recurrence.gru_sequence`): the unroll's gradient is most of an update.
+    """
+    p = params["params"]
+    gru = p["gru"]
+    steps, lead = inputs.shape[0], inputs.shape[1:-1]
+    x = inputs.reshape(-1, inputs.shape[-1])  # [T*M, in]
 
-    _, (outputs, hiddens) = jax.lax.scan(one_step, h0, inputs)
-    return outputs, hiddens
+    def dense(x, layer):
+        return x @ layer["kernel"] + layer["bias"]
+
+    embedded = nn.relu(dense(x, p["embed"]))
+    gate_inputs = [
+        dense(embedded, gru[name]).reshape(steps, -1, module.hidden_dim)
+        for name in ("ir", "iz", "in")
+    ]
+    hiddens = gru_sequence(
+        *gate_inputs,
+        gru["hr"]["kernel"],
+        gru["hz"]["kernel"],
+        gru["hn"]["kernel"],
+        gru["hn"]["bias"],
+        h0.reshape(-1, module.hidden_dim),
+    )  # [T, M, H]
+    outputs = dense(hiddens.reshape(-1, module.hidden_dim), p["head"])
+    return (
+        outputs.reshape(steps, *lead, module.out_dim),
+        hiddens.reshape(steps, *lead, module.hidden_dim),
+    )
 
 
 def masked_logits(logits: Array, avail: Array) -> Array:

@@ -1,7 +1,7 @@
 """FOP (Zhang et al., 2021): factorised soft actor-critic with the IGO-respecting mixer.
 
-Individual soft critics ``Q_i(τ_i, ·)`` (recurrent, shared parameters, two copies: the min is
-used), soft values ``V_i = α logsumexp(Q_i / α)`` over available actions, and FOP's mixer
+Individual soft critics ``Q_i(τ_i, ·)`` (recurrent, shared parameters, two copies by default,
+``config.n_critics``: the min is used), soft values ``V_i = α logsumexp(Q_i / α)`` over available actions, and FOP's mixer
 ``Q_tot = Σ λ_i(s, u)(Q_i − V_i) + Σ V_i (+ V(s))`` (:class:`ignt_jax.mixers.FOPMixer`).
 Critic target: ``y = r + γ(1 − terminated)[min_c Q_tot,c⁻(s', u') − α Σ_i log π_i(u'_i)]``,
 ``u' ~ π``, optionally TD(λ). Actors: discrete soft actor-critic against the individual
@@ -40,11 +40,10 @@ from ignt_jax.networks import RecurrentAgent, categorical_log_probs, unroll
 from ignt_jax.targets import td_lambda_targets
 
 Array = jax.Array
-N_CRITICS = 2
 
 
 def critic_values(critic_net: RecurrentAgent, critic_params, inputs: Array, h0: Array) -> Array:
-    """Both critics' ``Q_i(τ_i, ·)`` over time: ``-> [2, T+1, B, N, A]``."""
+    """Every critic's ``Q_i(τ_i, ·)`` over time: ``-> [C, T+1, B, N, A]``."""
     return jax.vmap(lambda p: unroll(critic_net, p, inputs, h0)[0])(critic_params)
 
 
@@ -91,7 +90,7 @@ def fop_losses(
     q_tot = mix_both(
         params["critic"]["mixer"], qs[:, :-1], ep.actions, ep.avail[:-1], ep.state[:-1]
     )
-    critic_loss = sum(masked_mean((q_tot[c] - targets) ** 2, mask) for c in range(N_CRITICS))
+    critic_loss = jnp.sum(jax.vmap(lambda q: masked_mean((q - targets) ** 2, mask))(q_tot))
 
     log_p = categorical_log_probs(actor_out[:-1], ep.avail[:-1])
     probs = jnp.exp(log_p)
@@ -131,10 +130,10 @@ def make_fop(config: Config, env: Env) -> Algorithm:
             "actor": nets.actor.init(key_actor, h, x),
             "critic": {
                 "q": jax.vmap(lambda k: critic_net.init(k, h, x))(
-                    jax.random.split(key_q, N_CRITICS)
+                    jax.random.split(key_q, config.n_critics)
                 ),
                 "mixer": jax.vmap(lambda k: nets.mixer.init(k, *mixer_args, jnp.zeros((1, n))))(
-                    jax.random.split(key_mixer, N_CRITICS)
+                    jax.random.split(key_mixer, config.n_critics)
                 ),
             },
             "log_alpha": jnp.log(jnp.float32(config.alpha_start))

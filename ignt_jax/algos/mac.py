@@ -7,7 +7,7 @@
   ``Q_i(z_i, ũ_i)`` is evaluated at the *transformed* action, and X's mixer combines them.
   Discrete actions enter the transform as one-hot vectors, continuous ones as pre-squash
   samples. ``F``'s parameters are trained by the critic loss.
-* Critic target (Eq. 12): ``y = r + γ(1 − terminated)[Q_jt⁻(τ', F⁻(u')) − α Σ_i log π_i(u'_i)]``
+* Critic target (Eq. 12): ``y = r + γ(1 − terminated)[min_c Q_jt,c⁻(τ', F_c⁻(u')) − α Σ_i log π_i(u'_i)]``
   with ``u' ~ π(·|τ')``, optionally as a TD(λ) return; ``log_det`` of ``F`` is 0 (asserted in
   the metrics as ``log_det_abs``).
 * Actor (Eqs. 15–16): minimise ``E[α Σ_i log π_i(u_i) − Q_jt(τ, F(u))]``. Discrete: for each
@@ -17,6 +17,8 @@
   over agent ``i``'s available actions with the others' actions fixed (discrete only).
 * QTRAN keeps its opt/nopt losses, the policies' modes standing in for the greedy actions.
 * Temperature: FOP's linear annealing or automatic entropy tuning (``alpha_mode``).
+* Critics: ``config.n_critics`` of them (each with its own transform), two for FOP's
+  structure as in FOP, one otherwise; targets and actors use their minimum.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 import optax
+from flax import struct
 
 from envs.core import Env
 from ignt_jax.algos.base import Algorithm, LearnerState
@@ -73,7 +76,7 @@ class MACNets:
     condition_on_state: bool
 
 
-@dataclass(frozen=True)
+@struct.dataclass
 class JointValue:
     """``Q_jt`` and what went into it, for losses and metrics."""
 
@@ -111,24 +114,36 @@ def make_nets(config: Config, env: Env) -> MACNets:
     )
 
 
-def init_params(nets: MACNets, key: Array, obs_dim: int, state_dim: int) -> dict:
-    """``{"actor", "critic": {"encoder", "utility", "transform", "mixer"}, "log_alpha"}``."""
+def init_critic(nets: MACNets, key: Array, obs_dim: int, state_dim: int) -> dict:
+    """One critic: ``{"encoder", "utility", "transform", "mixer"}``."""
     n, w, hdim = nets.n_agents, nets.action_width, nets.encoder.hidden_dim
-    keys = jax.random.split(key, 5)
+    keys = jax.random.split(key, 4)
     x = jnp.zeros((1, n, obs_dim + w + n))
     h = jnp.zeros((1, n, hdim))
     u = jnp.zeros((1, n, w))
     state = jnp.zeros((1, state_dim))
     cond = state if nets.condition_on_state else None
-    critic = {
-        "encoder": nets.encoder.init(keys[1], h, x),
-        "utility": nets.utility.init(keys[2], h, u),
-        "transform": nets.transform.init(keys[3], u, cond),
-        "mixer": nets.mixer.init(keys[4], jnp.zeros((1, n)), state, h, u, jnp.zeros((1, n))),
-    }
     return {
-        "actor": nets.actor.init(keys[0], h, x),
-        "critic": critic,
+        "encoder": nets.encoder.init(keys[0], h, x),
+        "utility": nets.utility.init(keys[1], h, u),
+        "transform": nets.transform.init(keys[2], u, cond),
+        "mixer": nets.mixer.init(keys[3], jnp.zeros((1, n)), state, h, u, jnp.zeros((1, n))),
+    }
+
+
+def init_params(nets: MACNets, key: Array, obs_dim: int, state_dim: int, n_critics: int) -> dict:
+    """``{"actor", "critic", "log_alpha"}``; ``critic`` holds ``n_critics`` critics stacked on
+    a leading axis (each its own initialisation)."""
+    n, w, hdim = nets.n_agents, nets.action_width, nets.actor.hidden_dim
+    key_actor, key_critics = jax.random.split(key)
+    critics = jax.vmap(lambda k: init_critic(nets, k, obs_dim, state_dim))(
+        jax.random.split(key_critics, n_critics)
+    )
+    return {
+        "actor": nets.actor.init(
+            key_actor, jnp.zeros((1, n, hdim)), jnp.zeros((1, n, obs_dim + w + n))
+        ),
+        "critic": critics,
         "log_alpha": jnp.zeros(()),
     }
 
@@ -261,7 +276,12 @@ def mac_losses(
     key: Array,
     t_env: Array,
 ) -> tuple[Array, dict[str, Array]]:
-    """Critic (Eq. 12), actor (Eqs. 15–16) and temperature losses on time-major episodes."""
+    """Critic (Eq. 12), actor (Eqs. 15–16) and temperature losses on time-major episodes.
+
+    ``params["critic"]`` and ``target_critic`` hold ``C`` critics on a leading axis: each is
+    fitted to one target built from the minimum over the target critics, and the actors
+    follow the minimum over the critics (FOP's twin critics; ``C = 1`` is a single critic).
+    """
     T, B = ep.reward.shape
     n, hdim = nets.n_agents, nets.encoder.hidden_dim
     key_next, key_others, key_cont = jax.random.split(key, 3)
@@ -270,75 +290,87 @@ def mac_losses(
     h0 = jnp.zeros((B, n, hdim))
     actor_out, _ = unroll(nets.actor, params["actor"], inputs, h0)  # [T+1, B, N, out]
     actor_out_sg = jax.lax.stop_gradient(actor_out)
-    feats, _ = unroll(nets.encoder, params["critic"]["encoder"], inputs, h0)
-    target_feats, _ = unroll(nets.encoder, target_critic["encoder"], inputs, h0)
+    encode = jax.vmap(lambda encoder: unroll(nets.encoder, encoder, inputs, h0)[0])
+    feats = encode(params["critic"]["encoder"])  # [C, T+1, B, N, H]
+    target_feats = encode(target_critic["encoder"])
     mask = ep.mask.astype(jnp.float32)
     avail = ep.avail
 
     u_taken = jax.nn.one_hot(ep.actions, nets.action_width) if nets.discrete else ep.actions
 
     def values(critic, f, u, state, av):
-        """Joint value at ``u``, with FOP's soft values where the mixer needs them."""
+        """One critic's joint value at ``u``, with FOP's soft values where its mixer needs them."""
         vs = None
         if config.mixer == "fop":
             _, _, vs = own_action_values(nets, critic, f, u, state, av, alpha)
         return joint_value(nets, critic, f, u, state, vs)
 
-    # Critic: Eq. 12 (next actions from the current policies, values from the target critic).
+    each_critic = jax.vmap(values, in_axes=(0, 0, None, None, None))  # JointValue, leaves [C, ...]
+
+    # Critic: Eq. 12 (next actions from the current policies, values from the target critics).
     _, u_next, logp_next = policy_sample(nets, key_next, actor_out_sg[1:], avail[1:])
-    target_next = values(target_critic, target_feats[1:], u_next, ep.state[1:], avail[1:])
-    next_v = target_next.q_jt - alpha * logp_next
+    target_next = each_critic(target_critic, target_feats[:, 1:], u_next, ep.state[1:], avail[1:])
+    next_v = jnp.min(target_next.q_jt, axis=0) - alpha * logp_next
     targets = jax.lax.stop_gradient(
         td_lambda_targets(ep.reward, ep.terminated, ep.mask, next_v, config.gamma, config.td_lambda)
     )
-    taken = values(params["critic"], feats[:-1], u_taken, ep.state[:-1], avail[:-1])
+    taken = each_critic(params["critic"], feats[:, :-1], u_taken, ep.state[:-1], avail[:-1])
     metrics = {
-        "td_error_abs": masked_mean(jnp.abs(taken.q_jt - targets), mask),
-        "q_taken": masked_mean(taken.q_jt, mask),
+        "td_error_abs": masked_mean(jnp.abs(taken.q_jt[0] - targets), mask),
+        "q_taken": masked_mean(taken.q_jt[0], mask),
         "log_det_abs": masked_mean(jnp.abs(taken.log_det), mask),
     }
     if config.mixer == "qtran":
         # The policies' modes stand in for QTRAN's greedy actions.
         _, u_opt = policy_mode(nets, actor_out_sg[:-1], avail[:-1])
-        opt = values(params["critic"], feats[:-1], u_opt, ep.state[:-1], avail[:-1])
-        q = qtran_losses(
-            q_jt=taken.q_jt,
-            v=taken.v,
-            q_jt_opt=opt.q_jt,
-            sum_q_chosen=jnp.sum(taken.qs, axis=-1),
-            sum_q_opt=jnp.sum(opt.qs, axis=-1),
-            td_target=targets,
-            mask=mask,
-            opt_coef=config.qtran_opt_coef,
-            nopt_coef=config.qtran_nopt_coef,
-        )
-        critic_loss = q["loss"]
+        opt = each_critic(params["critic"], feats[:, :-1], u_opt, ep.state[:-1], avail[:-1])
+
+        def qtran_parts(taken: JointValue, opt: JointValue) -> dict[str, Array]:
+            return qtran_losses(
+                q_jt=taken.q_jt,
+                v=taken.v,
+                q_jt_opt=opt.q_jt,
+                sum_q_chosen=jnp.sum(taken.qs, axis=-1),
+                sum_q_opt=jnp.sum(opt.qs, axis=-1),
+                td_target=targets,
+                mask=mask,
+                opt_coef=config.qtran_opt_coef,
+                nopt_coef=config.qtran_nopt_coef,
+            )
+
+        q = jax.vmap(qtran_parts)(taken, opt)  # every part [C]
+        critic_loss = jnp.sum(q["loss"])
         metrics |= {
-            "qtran_td": q["td"],
-            "qtran_opt": q["opt"],
-            "qtran_nopt": q["nopt"],
+            "qtran_td": jnp.mean(q["td"]),
+            "qtran_opt": jnp.mean(q["opt"]),
+            "qtran_nopt": jnp.mean(q["nopt"]),
             "qtran_gap": masked_mean(jnp.abs(taken.q_jt - jnp.sum(taken.qs, axis=-1)), mask),
         }
     else:
-        critic_loss = masked_mean((taken.q_jt - targets) ** 2, mask)
+        critic_loss = jnp.sum(jax.vmap(lambda q: masked_mean((q - targets) ** 2, mask))(taken.q_jt))
 
-    # Actor: Eqs. 15-16 against the current critic (its parameters held fixed).
+    # Actor: Eqs. 15-16 against the current critics (their parameters held fixed).
     critic_sg = jax.lax.stop_gradient(params["critic"])
-    feats_sg = jax.lax.stop_gradient(feats[:-1])
+    feats_sg = jax.lax.stop_gradient(feats[:, :-1])
     if nets.discrete:
         log_p = categorical_log_probs(actor_out[:-1], avail[:-1])  # [T, B, N, A]
         probs = jnp.exp(log_p)
         _, u_others, _ = policy_sample(nets, key_others, actor_out_sg[:-1], avail[:-1])
-        q_alt, _, _ = own_action_values(
-            nets, critic_sg, feats_sg, u_others, ep.state[:-1], avail[:-1], alpha
-        )
+        q_alt = jax.vmap(
+            lambda critic, f: own_action_values(
+                nets, critic, f, u_others, ep.state[:-1], avail[:-1], alpha
+            )[0]
+        )(critic_sg, feats_sg)
+        q_alt = jnp.min(q_alt, axis=0)  # [T, B, N, A]
         per_agent = jnp.sum(jnp.where(avail[:-1], probs * (alpha * log_p - q_alt), 0.0), axis=-1)
         actor_loss = masked_mean(jnp.sum(per_agent, axis=-1), mask)
         entropy = -jnp.sum(jnp.where(avail[:-1], probs * log_p, 0.0), axis=-1)  # [T, B, N]
     else:
         _, u, logp = policy_sample(nets, key_cont, actor_out[:-1], avail[:-1])
-        q = joint_value(nets, critic_sg, feats_sg, u, ep.state[:-1]).q_jt
-        actor_loss = masked_mean(alpha * logp - q, mask)
+        q = jax.vmap(lambda critic, f: joint_value(nets, critic, f, u, ep.state[:-1]).q_jt)(
+            critic_sg, feats_sg
+        )
+        actor_loss = masked_mean(alpha * logp - jnp.min(q, axis=0), mask)
         entropy = jnp.broadcast_to((-logp / n)[..., None], (T, B, n))
     # Temperature (auto mode): raise α while the entropy is below its target.
     alpha_loss = 0.0
@@ -376,7 +408,7 @@ def make_mac(config: Config, env: Env) -> Algorithm:
     optimizer_for = lambda params: make_optimizer_tree(config, params)  # noqa: E731
 
     def init(key: Array) -> LearnerState:
-        params = init_params(nets, key, env.obs_dim, env.state_dim)
+        params = init_params(nets, key, env.obs_dim, env.state_dim, config.n_critics)
         if config.alpha_mode == "auto":
             params["log_alpha"] = jnp.log(jnp.float32(config.alpha_start))
         return LearnerState(

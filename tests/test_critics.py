@@ -1,0 +1,115 @@
+"""Twin critics of the actor-critics: FOP's structure trains two, targets and actors take the
+minimum; one critic is the special case."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ignt_jax.algos.mac import mac_losses, make_nets, target_entropy
+from ignt_jax.algos.registry import make_algorithm
+from ignt_jax.buffer import time_major
+from ignt_jax.config import Config, ConfigError
+from ignt_jax.rollout import run_episodes
+from tests.inline_envs import CountdownEnv
+
+SMALL = dict(hidden_dim=8, transform_hidden=8, mixing_embed_dim=4, hypernet_embed=8, qtran_hidden=8)
+
+
+@pytest.mark.parametrize(
+    ("algo", "critics", "expected"),
+    [
+        ("fop", 0, 2),
+        ("fop", 1, 1),
+        ("fop_ignt", 0, 2),
+        ("fop_mac", 0, 2),
+        ("vdn_ignt", 0, 1),
+        ("qtran_ignt", 0, 1),
+        ("fop_ignt", 1, 1),
+        ("vdn_ignt", 2, 2),
+    ],
+)
+def test_number_of_critics_follows_the_reference(algo, critics, expected):
+    config = Config(algo=algo, env="inline", critics=critics, **SMALL)
+    assert config.n_critics == expected
+    learner = make_algorithm(config, CountdownEnv()).init(jax.random.PRNGKey(0))
+    critic = learner.params["critic"]
+    sizes = {leaf.shape[0] for leaf in jax.tree.leaves(critic)}
+    assert sizes == {expected}
+    if expected == 2:  # each critic has its own initialisation
+        leaves = jax.tree.leaves(critic)
+        assert any(not np.allclose(leaf[0], leaf[1]) for leaf in leaves)
+
+
+@pytest.mark.parametrize("critics", [3, -1])
+def test_bad_number_of_critics_names_the_field(critics):
+    with pytest.raises(ConfigError, match="'critics'"):
+        Config(algo="fop_ignt", critics=critics)
+
+
+def test_value_based_methods_have_one_q_network():
+    with pytest.raises(ConfigError, match="'critics'"):
+        Config(algo="qmix", critics=2)
+
+
+@pytest.mark.parametrize("algo", ["vdn_ignt", "fop_ignt"])
+def test_targets_and_actor_use_the_lower_critic(algo):
+    """Two critics where the second is the first shifted up by ``δ`` per agent utility: the
+    minimum is the first everywhere, so the targets and the actor loss are the one-critic ones
+    and the critic loss adds the shifted critic's error to the first's."""
+    env = CountdownEnv(max_steps=6, terminate_at=None)
+    one = Config(algo=algo, env="inline", critics=1, **SMALL)
+    two = one.replace(critics=2)
+    algo_fns = make_algorithm(one, env)
+    learner = algo_fns.init(jax.random.PRNGKey(0))
+    episodes = run_episodes(
+        env,
+        algo_fns.act,
+        algo_fns.init_hidden,
+        learner.params,
+        jax.random.PRNGKey(1),
+        4,
+        jnp.int32(0),
+        True,
+    )
+    ep = time_major(episodes)
+    delta = 0.75
+
+    def shifted(critic):  # raise every utility Q_i by delta
+        out = critic["utility"]["params"]["out"]
+        bias = out["bias"] + delta
+        return critic | {
+            "utility": {"params": critic["utility"]["params"] | {"out": out | {"bias": bias}}}
+        }
+
+    shifted_critic = shifted(learner.params["critic"])
+    stacked = jax.tree.map(
+        lambda a, b: jnp.concatenate([a, b]), learner.params["critic"], shifted_critic
+    )
+    params_two = learner.params | {"critic": stacked}
+    nets = make_nets(one, env)
+    ent = target_entropy(one, env)
+    key, t_env = jax.random.PRNGKey(2), jnp.int32(0)
+    _, m1 = mac_losses(nets, one, ent, learner.params, learner.params["critic"], ep, key, t_env)
+    _, m2 = mac_losses(nets, two, ent, params_two, stacked, ep, key, t_env)
+    np.testing.assert_allclose(m2["actor_loss"], m1["actor_loss"], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(m2["td_error_abs"], m1["td_error_abs"], rtol=1e-5, atol=1e-6)
+    # Each critic is fitted to the same target: the loss of two is the first's plus that of
+    # the shifted one alone (its Q_jt is the first's + N·δ, for VDN and for FOP's mixer, whose
+    # Σ V_i moves by N·δ while every Q_i − V_i stays).
+    _, m_shifted = mac_losses(
+        nets,
+        one,
+        ent,
+        learner.params | {"critic": shifted_critic},
+        learner.params["critic"],
+        ep,
+        key,
+        t_env,
+    )
+    np.testing.assert_allclose(
+        m2["critic_loss"], m1["critic_loss"] + m_shifted["critic_loss"], rtol=1e-5
+    )
+    np.testing.assert_allclose(
+        m_shifted["q_taken"], m1["q_taken"] + env.num_agents * delta, rtol=1e-5, atol=1e-5
+    )
