@@ -29,19 +29,38 @@ class RecurrentAgent(nn.Module):
         return h, nn.Dense(self.out_dim, name="head")(z)
 
 
+class ConcatDense(nn.Module):
+    """``Dense(features ‖ action)`` computed as ``features @ K_f + action @ K_a + b``.
+
+    The parameters and their initialisation are ``nn.Dense``'s on the concatenation, but the
+    inputs only need to broadcast against each other: features shared by many actions (every
+    alternative of the actor's expectation) are multiplied once, not once per action.
+    """
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x: Array, y: Array) -> Array:
+        kernel = self.param(
+            "kernel", nn.initializers.lecun_normal(), (x.shape[-1] + y.shape[-1], self.features)
+        )
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        return x @ kernel[: x.shape[-1]] + y @ kernel[x.shape[-1] :] + bias
+
+
 class Utility(nn.Module):
     """An individual utility evaluated at a (transformed) action: ``Q_i(τ_i, ũ_i)``.
 
     ``features [..., F]`` (the critic GRU's output for agent i) and ``action [..., d]`` ->
-    ``[...]``. Discrete actions enter as (transformed) one-hot vectors (DESIGN.md section 5).
+    ``[...]``, the two broadcasting against each other. Discrete actions enter as
+    (transformed) one-hot vectors (DESIGN.md section 5).
     """
 
     hidden_dim: int
 
     @nn.compact
     def __call__(self, features: Array, action: Array) -> Array:
-        x = jnp.concatenate([features, action], axis=-1)
-        x = nn.relu(nn.Dense(self.hidden_dim, name="hidden")(x))
+        x = nn.relu(ConcatDense(self.hidden_dim, name="hidden")(features, action))
         return nn.Dense(1, name="out")(x)[..., 0]
 
 

@@ -196,7 +196,10 @@ def own_action_values(
     )
     cond = state_alt if nets.condition_on_state else None
     u_tilde, _ = nets.transform.apply(critic["transform"], alt, cond)
-    qs_alt = nets.utility.apply(critic["utility"], feats_alt, u_tilde)  # [..., N, A, N]
+    # The features broadcast over the alternatives: the utility multiplies them once.
+    qs_alt = nets.utility.apply(
+        critic["utility"], features[..., None, None, :, :], u_tilde
+    )  # [..., N, A, N]
     own_q = jnp.einsum("...iaj,ij->...ia", qs_alt, jnp.eye(n, dtype=qs_alt.dtype))
     vs = soft_value(own_q, alpha, avail)
     vs_alt = jnp.broadcast_to(vs[..., None, None, :], qs_alt.shape)
