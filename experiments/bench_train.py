@@ -8,6 +8,9 @@ is its own and no compile cache is shared.
   ``jit(vmap(init))`` and of ``jit(vmap(step))`` (``.lower()`` = trace, ``.compile()`` = XLA,
   timed apart), then steady env-steps/s over the chunks after the first (env steps = real env
   steps summed over the seeds).
+  Then ``interleaved``: both seed counts compiled in one process and their chunks timed in
+  turn, so that the drift of a shared machine's speed (seen here: 2x within minutes) hits
+  them alike; the 8-vs-1 target is judged on its median ratio.
 * ``algos``: the same numbers for each algorithm with 1 seed.
 * ``peer``: JaxMARL's QMIX (``baselines/QLearning/qmix_rnn.py +alg=ql_rnn_mpe``) on
   ``MPE_simple_spread_v3``, run as a child process of ``--jaxmarl-python``. It compiles and
@@ -161,6 +164,46 @@ def worker(fields: dict[str, Any]) -> dict[str, Any]:
         "final_eval_return": float(np.mean(metrics["eval_return"])),
         "worker_maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
+
+
+def interleaved_worker(fields: dict[str, Any], seed_counts: list[int], rounds: int) -> dict:
+    """Seed scaling robust to a machine whose speed drifts: every seed count compiled in one
+    process, then their chunks timed in turn (``rounds`` each, after one chunk that fills the
+    replay), so that a slow spell of the machine hits all of them alike."""
+    import statistics
+
+    import jax
+
+    from ignt_jax.config import Config
+    from ignt_jax.loop import make_train, seed_keys
+
+    runs = {}
+    for seeds in seed_counts:
+        init, step, _ = make_train(Config(**fields | {"seeds": seeds}))
+        carry = jax.jit(jax.vmap(init))(seed_keys(Config(**fields | {"seeds": seeds})))
+        step = jax.jit(jax.vmap(step), donate_argnums=0)
+        carry, metrics = step(carry)
+        jax.block_until_ready(metrics)
+        runs[seeds] = {"step": step, "carry": carry, "chunk_s": []}
+    for _ in range(rounds):
+        for run in runs.values():
+            start = time.perf_counter()
+            run["carry"], metrics = run["step"](run["carry"])
+            jax.block_until_ready(metrics)
+            run["chunk_s"].append(time.perf_counter() - start)
+    out = {
+        str(k): {
+            "chunk_s": [round(t, 3) for t in r["chunk_s"]],
+            "median_chunk_s": round(statistics.median(r["chunk_s"]), 3),
+        }
+        for k, r in runs.items()
+    }
+    one, many = min(runs), max(runs)
+    out["median_ratio"] = round(
+        statistics.median(runs[many]["chunk_s"]) / statistics.median(runs[one]["chunk_s"]), 3
+    )
+    out["min_ratio"] = round(min(runs[many]["chunk_s"]) / min(runs[one]["chunk_s"]), 3)
+    return out
 
 
 # ----- child processes --------------------------------------------------------------------
@@ -409,11 +452,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-scaling", action="store_true")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timeout", type=float, default=900.0, help="per child process, s")
+    parser.add_argument(
+        "--scaling-rounds", type=int, default=3, help="interleaved chunks per seed count"
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
+    parser.add_argument("--interleaved-worker", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 
     if args.worker:
         print(json.dumps(worker(json.loads(args.worker))))
+        return 0
+    if args.interleaved_worker:
+        spec = json.loads(args.interleaved_worker)
+        print(json.dumps(interleaved_worker(spec["fields"], spec["seeds"], spec["rounds"])))
         return 0
 
     steps, scaling_steps = int(args.steps), int(args.scaling_steps)
@@ -474,6 +525,15 @@ def main(argv: list[str] | None = None) -> int:
                 f"vdn_ignt x{seeds}: {runs[seeds].get('env_steps_per_s', runs[seeds].get('error'))}"
             )
         report["scaling"] = scaling_summary(runs, chunk)
+        spec = {"fields": scaling_fields, "seeds": scaling_seeds, "rounds": args.scaling_rounds}
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--interleaved-worker"]
+        child = run_child([*cmd, json.dumps(spec)], ROOT, dict(os.environ), args.timeout)
+        report["scaling"]["interleaved"] = (
+            json.loads(child["stdout"].strip().splitlines()[-1])
+            if child["rc"] == 0
+            else {"error": f"exit {child['rc']}: {child['stderr'][-2000:]}"}
+        )
+        _log(f"interleaved: {report['scaling']['interleaved'].get('median_ratio')}")
 
     report["targets"] = targets(report)
     report["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
@@ -507,6 +567,16 @@ def targets(report: dict[str, Any]) -> dict[str, Any]:
     for key, value in scaling.items():
         if key.startswith("wall_time_ratio_8_vs_1"):
             out["seeds_8_cost_at_most_4x"] = {"ratio": value, "met": value <= 4.0}
+    interleaved = scaling.get("interleaved", {})
+    if "median_ratio" in interleaved and {"1", "8"} <= set(interleaved):
+        # Preferred: both seed counts timed in turn in one process (drift hits both).
+        ratio = interleaved["median_ratio"]
+        out["seeds_8_cost_at_most_4x"] = {
+            "ratio": ratio,
+            "met": ratio <= 4.0,
+            "from": "interleaved chunks, median",
+            "separate_processes_ratio": scaling.get("wall_time_ratio_8_vs_1_seeds"),
+        }
     compiles = {
         f"vdn_ignt_x{k}": r["compile_s"]
         for k, r in scaling.get("runs", {}).items()
