@@ -50,7 +50,10 @@ FIGURES = {
         ],
     ),
     "qtran-gap": (
-        {"cooperative_navigation": MPE_TASKS["cooperative_navigation"]},
+        {
+            "3s_vs_5z": SMAC_TASKS["3s_vs_5z"],  # the paper's Fig. 1c map
+            "cooperative_navigation": MPE_TASKS["cooperative_navigation"],
+        },
         ["qtran", "qtran_ignt"],
     ),
 }

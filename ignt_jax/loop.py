@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 import envs
@@ -45,11 +46,19 @@ class TrainCarry:
 
 @dataclass(frozen=True)
 class TrainPlan:
-    """How a run's step budget is cut into compiled chunks."""
+    """How a run's step budget is cut into compiled chunks.
+
+    ``total_steps`` counts real env steps, as PyMARL's ``t_max`` does: a run goes on chunk by
+    chunk until every seed has taken that many (:func:`budget_reached`). Where episodes can end
+    before their limit (SMAC) the number of chunks is known only at the end: ``n_chunks`` is
+    the number when every episode runs to its limit (the fewest), ``max_chunks`` when every
+    episode lasts one step (the most, a bound that always ends the run).
+    """
 
     iterations: int  # iterations per chunk
-    n_chunks: int
+    n_chunks: int  # chunks when every episode runs to the limit
     steps_per_chunk: int  # upper bound: n_envs * episode limit * iterations
+    max_chunks: int  # chunks when every episode lasts one step
 
 
 def make_plan(config: Config, env: Env) -> TrainPlan:
@@ -60,7 +69,13 @@ def make_plan(config: Config, env: Env) -> TrainPlan:
         iterations=iterations,
         n_chunks=max(1, math.ceil(config.total_steps / steps_per_chunk)),
         steps_per_chunk=steps_per_chunk,
+        max_chunks=max(1, math.ceil(config.total_steps / (iterations * config.n_envs))),
     )
+
+
+def budget_reached(config: Config, env_steps) -> bool:
+    """Whether every seed has taken ``config.total_steps`` real env steps (``env_steps [S]``)."""
+    return bool(np.min(np.asarray(env_steps)) >= config.total_steps)
 
 
 def seed_keys(config: Config) -> Array:
@@ -125,8 +140,9 @@ def make_train(
 def train_seeds(
     config: Config, env: Env | None = None, n_chunks: int | None = None
 ) -> tuple[TrainCarry, list[dict]]:
-    """Run ``config.seeds`` vmapped seeds in memory for ``n_chunks`` chunks (default: the whole
-    budget) ``-> (final carry, per-chunk metrics with [seeds] leaves, on the host)``.
+    """Run ``config.seeds`` vmapped seeds in memory for ``n_chunks`` chunks (default: until
+    every seed has taken ``total_steps`` real env steps) ``-> (final carry, per-chunk metrics
+    with [seeds] leaves, on the host)``.
 
     The notebook / experiment counterpart of the CLI driver: no files, no checkpoints.
     """
@@ -134,9 +150,11 @@ def train_seeds(
     carry = jax.jit(jax.vmap(init))(seed_keys(config))
     step = jax.jit(jax.vmap(step))
     history = []
-    for _ in range(plan.n_chunks if n_chunks is None else n_chunks):
+    for _ in range(plan.max_chunks if n_chunks is None else n_chunks):
         carry, metrics = step(carry)
         history.append(jax.device_get(metrics))
+        if n_chunks is None and budget_reached(config, history[-1]["env_steps"]):
+            break
     return carry, history
 
 

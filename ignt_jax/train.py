@@ -30,7 +30,7 @@ from ignt_jax.checkpoint import (
     save_checkpoint,
 )
 from ignt_jax.config import Config, ConfigError
-from ignt_jax.loop import env_has_win, make_train, seed_keys
+from ignt_jax.loop import budget_reached, env_has_win, make_train, seed_keys
 from ignt_jax.metrics import MetricsWriter
 from ignt_jax.sweep import process_seeds, seed_sharding, shard_seeds
 
@@ -96,18 +96,22 @@ def run(
 
     step_fn = jax.jit(jax.vmap(step), donate_argnums=0)
     started = time.time()
-    for chunk in range(start_chunk, plan.n_chunks):
+    chunk = start_chunk
+    # The budget counts real env steps: go on until every seed has taken total_steps.
+    finished = budget_reached(config, jax.device_get(carry.t_env))
+    while not finished:
         carry, metrics = step_fn(carry)
+        chunk += 1
         metrics = jax.device_get(metrics)
         check_finite(metrics, seeds)
-        writer.write_rows(chunk_rows(metrics, seeds, chunk + 1, config.algo, has_win))
-        if (chunk + 1) % config.checkpoint_every == 0 or chunk + 1 == plan.n_chunks:
-            save_checkpoint(ckpt_dir, chunk + 1, carry, {"config": config.to_dict()})
+        writer.write_rows(chunk_rows(metrics, seeds, chunk, config.algo, has_win))
+        finished = budget_reached(config, metrics["env_steps"]) or chunk >= plan.max_chunks
+        interrupted = stop_after is not None and chunk >= stop_after
+        if chunk % config.checkpoint_every == 0 or finished or interrupted:
+            save_checkpoint(ckpt_dir, chunk, carry, {"config": config.to_dict()})
         if not quiet:
-            progress(chunk + 1, plan.n_chunks, metrics, time.time() - started)
-        if stop_after is not None and chunk + 1 >= stop_after:
-            if (chunk + 1) % config.checkpoint_every:
-                save_checkpoint(ckpt_dir, chunk + 1, carry, {"config": config.to_dict()})
+            progress(chunk, config.total_steps, metrics, time.time() - started)
+        if interrupted and not finished:
             return out
     plot(out)
     return out
@@ -135,12 +139,12 @@ def chunk_rows(
     return rows
 
 
-def progress(chunk: int, n_chunks: int, metrics: dict[str, np.ndarray], elapsed: float) -> None:
-    steps = int(np.max(metrics["env_steps"]))
+def progress(chunk: int, total_steps: int, metrics: dict[str, np.ndarray], elapsed: float) -> None:
+    steps = int(np.min(metrics["env_steps"]))  # the slowest seed's real env steps
     ret = float(np.mean(metrics["eval_return"]))
-    bar = "#" * int(30 * chunk / n_chunks)
+    bar = "#" * min(30, int(30 * steps / total_steps))
     print(
-        f"[{bar:<30}] chunk {chunk}/{n_chunks}  env steps {steps}  "
+        f"[{bar:<30}] chunk {chunk}  env steps {steps}/{total_steps}  "
         f"eval return {ret:.2f}  ({elapsed:.0f}s)",
         flush=True,
     )

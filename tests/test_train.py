@@ -109,3 +109,38 @@ def test_four_vmapped_seeds_finish_in_a_subprocess(tmp_path):
     assert done.returncode == 0, done.stderr.decode()[-2000:]
     rows = read_rows(tmp_path / "r")
     assert sorted({int(r["seed"]) for r in rows}) == [0, 1, 2, 3]
+
+
+# Episodes of 3 real steps under a limit of 6: the step budget counts the real ones.
+SHORT_EPISODES = dict(
+    n_envs=2,
+    batch_size=2,
+    buffer_size=8,
+    eval_interval=12,  # one iteration per chunk: at most 12 steps, really 6
+    eval_episodes=2,
+    total_steps=40,
+    hidden_dim=8,
+)
+
+
+def test_budget_counts_real_env_steps_when_episodes_end_early():
+    from tests.inline_envs import CountdownEnv
+
+    config = Config(algo="vdn", env="inline", seeds=2, **SHORT_EPISODES)
+    _, history = train_seeds(config, CountdownEnv(max_steps=6, terminate_at=3))
+    steps = [int(np.min(m["env_steps"])) for m in history]
+    assert steps == [6 * k for k in range(1, 8)]  # 7 chunks: 42 >= 40 > 36
+    assert steps[-1] >= config.total_steps > steps[-2]
+
+
+def test_cli_run_trains_to_the_real_step_budget(tmp_path):
+    import envs
+    from tests.inline_envs import CountdownEnv
+
+    envs.register("test:countdown", lambda: CountdownEnv(max_steps=6, terminate_at=3))
+    config = Config(algo="vdn", env="test:countdown", **SHORT_EPISODES)
+    rows = read_rows(run(config, tmp_path / "r", quiet=True))
+    assert [int(r["env_steps"]) for r in rows] == [6 * k for k in range(1, 8)]
+    # Resuming a finished run does nothing more.
+    run(config, tmp_path / "r", resume=True, quiet=True)
+    assert len(read_rows(tmp_path / "r")) == 7
