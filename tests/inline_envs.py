@@ -65,3 +65,29 @@ class CountdownEnv(Env):
     def avail_actions(self, state):
         del state
         return jnp.array([[True, True, False], [True, True, False]])
+
+
+SMALL_NETS = dict(
+    hidden_dim=8, transform_hidden=8, mixing_embed_dim=4, hypernet_embed=8, qtran_hidden=8
+)
+
+
+def learner_and_batch(config, env: Env, n_episodes: int = 4):
+    """A freshly initialised learner of ``config`` on ``env`` and ``n_episodes`` exploring
+    episodes from it: ``-> (algorithm, learner, episodes)``."""
+    from ignt_jax.algos.registry import make_algorithm
+    from ignt_jax.rollout import run_episodes
+
+    algo_fns = make_algorithm(config, env)
+    learner = algo_fns.init(jax.random.PRNGKey(0))
+    episodes = run_episodes(
+        env,
+        algo_fns.act,
+        algo_fns.init_hidden,
+        learner.params,
+        jax.random.PRNGKey(1),
+        n_episodes,
+        jnp.int32(0),
+        True,
+    )
+    return algo_fns, learner, episodes

@@ -10,10 +10,9 @@ from ignt_jax.algos.mac import mac_losses, make_nets, target_entropy
 from ignt_jax.algos.registry import make_algorithm
 from ignt_jax.buffer import time_major
 from ignt_jax.config import Config, ConfigError
-from ignt_jax.rollout import run_episodes
-from tests.inline_envs import CountdownEnv
+from tests.inline_envs import SMALL_NETS, CountdownEnv, learner_and_batch
 
-SMALL = dict(hidden_dim=8, transform_hidden=8, mixing_embed_dim=4, hypernet_embed=8, qtran_hidden=8)
+SMALL = SMALL_NETS
 
 
 @pytest.mark.parametrize(
@@ -60,18 +59,7 @@ def test_targets_and_actor_use_the_lower_critic(algo):
     env = CountdownEnv(max_steps=6, terminate_at=None)
     one = Config(algo=algo, env="inline", critics=1, **SMALL)
     two = one.replace(critics=2)
-    algo_fns = make_algorithm(one, env)
-    learner = algo_fns.init(jax.random.PRNGKey(0))
-    episodes = run_episodes(
-        env,
-        algo_fns.act,
-        algo_fns.init_hidden,
-        learner.params,
-        jax.random.PRNGKey(1),
-        4,
-        jnp.int32(0),
-        True,
-    )
+    _, learner, episodes = learner_and_batch(one, env)
     ep = time_major(episodes)
     delta = 0.75
 

@@ -5,12 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ignt_jax.algos.registry import make_algorithm
 from ignt_jax.config import Config
-from ignt_jax.rollout import run_episodes
-from tests.inline_envs import CountdownEnv
+from tests.inline_envs import SMALL_NETS, CountdownEnv, learner_and_batch
 
-SMALL = dict(hidden_dim=8, transform_hidden=8, mixing_embed_dim=4, hypernet_embed=8, qtran_hidden=8)
+SMALL = SMALL_NETS
 
 
 def corrupt_padding(episodes):
@@ -34,18 +32,7 @@ def corrupt_padding(episodes):
 )
 def test_losses_ignore_padded_steps(algo):
     env = CountdownEnv(max_steps=6, terminate_at=3)  # steps 3..5 are padding
-    algo_fns = make_algorithm(Config(algo=algo, env="inline", **SMALL), env)
-    learner = algo_fns.init(jax.random.PRNGKey(0))
-    episodes = run_episodes(
-        env,
-        algo_fns.act,
-        algo_fns.init_hidden,
-        learner.params,
-        jax.random.PRNGKey(1),
-        4,
-        jnp.int32(0),
-        True,
-    )
+    algo_fns, learner, episodes = learner_and_batch(Config(algo=algo, env="inline", **SMALL), env)
     assert not bool(episodes.mask[:, 3:].any())
     update = jax.jit(algo_fns.update)
     _, clean = update(learner, episodes, jax.random.PRNGKey(2), jnp.int32(0))
