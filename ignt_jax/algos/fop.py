@@ -1,8 +1,9 @@
 """FOP (Zhang et al., 2021): factorised soft actor-critic with the IGO-respecting mixer.
 
-Individual soft critics ``Q_i(τ_i, ·)`` (recurrent, shared parameters, two copies by default,
-``config.n_critics``: the min is used), soft values ``V_i = α logsumexp(Q_i / α)`` over available actions, and FOP's mixer
-``Q_tot = Σ λ_i(s, u)(Q_i − V_i) + Σ V_i (+ V(s))`` (:class:`ignt_jax.mixers.FOPMixer`).
+Individual soft critics ``Q_i(τ_i, ·)`` (recurrent, shared parameters; ``config.n_critics``
+copies, two by default, the min is used), soft values ``V_i = α logsumexp(Q_i / α)`` over
+available actions, and FOP's mixer ``Q_tot = Σ λ_i(s, u)(Q_i − V_i) + Σ V_i (+ V(s))``
+(:class:`ignt_jax.mixers.FOPMixer`).
 Critic target: ``y = r + γ(1 − terminated)[min_c Q_tot,c⁻(s', u') − α Σ_i log π_i(u'_i)]``,
 ``u' ~ π``, optionally TD(λ). Actors: discrete soft actor-critic against the individual
 critics, ``Σ_a π_i(a)(α log π_i(a) − min_c Q_i,c(a))``. α is annealed 0.5 → 0.05 (or tuned).
