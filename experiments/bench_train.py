@@ -179,8 +179,9 @@ def interleaved_worker(fields: dict[str, Any], seed_counts: list[int], rounds: i
 
     runs = {}
     for seeds in seed_counts:
-        init, step, _ = make_train(Config(**fields | {"seeds": seeds}))
-        carry = jax.jit(jax.vmap(init))(seed_keys(Config(**fields | {"seeds": seeds})))
+        config = Config(**fields | {"seeds": seeds})
+        init, step, _ = make_train(config)
+        carry = jax.jit(jax.vmap(init))(seed_keys(config))
         step = jax.jit(jax.vmap(step), donate_argnums=0)
         carry, metrics = step(carry)
         jax.block_until_ready(metrics)

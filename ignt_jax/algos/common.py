@@ -37,6 +37,11 @@ def masked_mean(x: Array, mask: Array) -> Array:
     return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
 
 
+def critics_td_loss(q: Array, targets: Array, mask: Array) -> Array:
+    """Twin critics fitted to one target: ``Σ_c masked MSE(q[c], targets)`` for ``q [C, ...]``."""
+    return jnp.sum(jax.vmap(lambda q_c: masked_mean((q_c - targets) ** 2, mask))(q))
+
+
 def make_optimizer(config: Config, lr: float) -> optax.GradientTransformation:
     """PyMARL's optimiser: global-norm clipping, then RMSprop (alpha 0.99, eps 1e-5) or Adam."""
     if config.optimizer == "rmsprop":

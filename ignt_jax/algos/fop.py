@@ -19,6 +19,7 @@ import jax.numpy as jnp
 from envs.core import Env
 from ignt_jax.algos.base import Algorithm, LearnerState
 from ignt_jax.algos.common import (
+    critics_td_loss,
     episode_inputs,
     gather_actions,
     gradient_step,
@@ -91,7 +92,7 @@ def fop_losses(
     q_tot = mix_both(
         params["critic"]["mixer"], qs[:, :-1], ep.actions, ep.avail[:-1], ep.state[:-1]
     )
-    critic_loss = jnp.sum(jax.vmap(lambda q: masked_mean((q - targets) ** 2, mask))(q_tot))
+    critic_loss = critics_td_loss(q_tot, targets, mask)
 
     log_p = categorical_log_probs(actor_out[:-1], ep.avail[:-1])
     probs = jnp.exp(log_p)

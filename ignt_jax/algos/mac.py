@@ -33,6 +33,7 @@ from flax import struct
 from envs.core import Env
 from ignt_jax.algos.base import Algorithm, LearnerState
 from ignt_jax.algos.common import (
+    critics_td_loss,
     episode_inputs,
     gradient_step,
     make_optimizer,
@@ -350,7 +351,7 @@ def mac_losses(
             "qtran_gap": masked_mean(jnp.abs(taken.q_jt - jnp.sum(taken.qs, axis=-1)), mask),
         }
     else:
-        critic_loss = jnp.sum(jax.vmap(lambda q: masked_mean((q - targets) ** 2, mask))(taken.q_jt))
+        critic_loss = critics_td_loss(taken.q_jt, targets, mask)
 
     # Actor: Eqs. 15-16 against the current critics (their parameters held fixed).
     critic_sg = jax.lax.stop_gradient(params["critic"])
