@@ -1,6 +1,7 @@
 """The continuous two-agent differential game: where each seed's final joint action ends.
 
     python experiments/differential_game.py [--algos vdn_ignt,vdn_mac] [--seeds 4]
+        [--execute transformed]
 
 Prints JSON: per algorithm and seed, the final deterministic joint action (env units), its
 reward, and whether it lies in the global optimum's basin (the region where the narrow global
@@ -15,7 +16,6 @@ import json
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 import envs
 from ignt_jax.algos.registry import make_algorithm
@@ -48,6 +48,8 @@ def final_joint_actions(algo: str, seeds: int, **overrides) -> list[dict]:
     obs, state = env.reset(jax.random.PRNGKey(0))
 
     def deterministic(params):
+        """The greedy joint action each agent executes, and under ``execute: transformed``
+        the transformed one the training rollouts executed (env units, ``[N, 1]`` each)."""
         actions, _ = algo_fns.act(
             params,
             algo_fns.init_hidden(1),
@@ -58,20 +60,27 @@ def final_joint_actions(algo: str, seeds: int, **overrides) -> list[dict]:
             jnp.int32(0),
             False,
         )
-        return to_env_actions(env, actions[0])[0]
+        executed = {"own": to_env_actions(env, actions[0])[0]}
+        if config.execute == "transformed":
+            u_tilde = algo_fns.transformed_execution(params, env.global_state(state)[None], actions)
+            executed["transformed"] = to_env_actions(env, u_tilde[0])[0]
+        return executed
 
-    joint = np.asarray(jax.vmap(deterministic)(carry.learner.params))  # [S, N, 1]
+    joints = jax.device_get(jax.vmap(deterministic)(carry.learner.params))  # [S, N, 1] each
+
+    def outcome(u):
+        return {
+            "joint_action": [round(float(x), 3) for x in u],
+            "reward": float(env.reward_fn(jnp.asarray(u))),
+            "basin": env.basin(u),
+        }
+
     out = []
     for k in range(seeds):
-        u = joint[k, :, 0]
-        out.append(
-            {
-                "seed": config.seed + k,
-                "joint_action": [round(float(x), 3) for x in u],
-                "reward": float(env.reward_fn(jnp.asarray(u))),
-                "basin": env.basin(u),
-            }
-        )
+        row = {"seed": config.seed + k} | outcome(joints["own"][k, :, 0])
+        if "transformed" in joints:
+            row["transformed"] = outcome(joints["transformed"][k, :, 0])
+        out.append(row)
     return out
 
 
@@ -90,10 +99,17 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--algos", default="vdn_ignt,vdn_mac,qmix_ignt,qtran_ignt")
     parser.add_argument("--seeds", type=int, default=4)
+    parser.add_argument(
+        "--execute",
+        default="decentralised",
+        choices=["decentralised", "transformed"],
+        help="transformed: training rollouts execute F(u); each seed also reports F(mode)",
+    )
     args = parser.parse_args()
     out = {}
     for algo in args.algos.split(","):
-        out[algo] = {"critic_r2": critic_r2(algo), "seeds": final_joint_actions(algo, args.seeds)}
+        seeds = final_joint_actions(algo, args.seeds, execute=args.execute)
+        out[algo] = {"critic_r2": critic_r2(algo), "seeds": seeds}
         print(json.dumps({algo: out[algo]}), flush=True)
 
 

@@ -84,7 +84,10 @@ class Config:
     transform_hidden: int = 64
     transform_order: str = "forward"
     transform_condition_on_state: bool = False
-    execute: str = "decentralised"  # the env executes each agent's own u_i
+    # "decentralised": the env executes each agent's own u_i (CTDE, the default); "transformed":
+    # training rollouts execute the transformed joint action F(u) (the paper's Eq. 9 read
+    # literally; IGNT-MAC with continuous actions), evaluation reports both
+    execute: str = "decentralised"
     # ----- evaluation, logging, checkpoints
     eval_interval: int = 5_000  # env steps between evaluations (one compiled chunk)
     eval_episodes: int = 32
@@ -217,10 +220,17 @@ def _validate(c: Config) -> None:
         "'forward', 'reverse' or 'alternate'",
     )
     _check(
-        c.execute == "decentralised",
+        c.execute in ("decentralised", "transformed"),
         "execute",
         c.execute,
-        "'decentralised' (the env executes each agent's own action; 'transformed' is not built yet)",
+        "'decentralised' (each agent's own action) or 'transformed' (the joint action F(u))",
+    )
+    _check(
+        c.execute == "decentralised" or c.family == "mac",
+        "execute",
+        c.execute,
+        f"'decentralised' for {c.algo!r} (only IGNT-MAC, *_ignt and *_mac, has a transform to "
+        "execute)",
     )
     _check(
         c.batch_size <= c.buffer_size,

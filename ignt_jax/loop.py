@@ -21,10 +21,10 @@ from flax import struct
 
 import envs
 from envs.core import Env
-from ignt_jax.algos.base import Algorithm, LearnerState
+from ignt_jax.algos.base import Algorithm, ExecuteFn, LearnerState
 from ignt_jax.algos.registry import make_algorithm
 from ignt_jax.buffer import EpisodeBuffer, buffer_add, buffer_init, buffer_sample
-from ignt_jax.config import Config
+from ignt_jax.config import Config, ConfigError
 from ignt_jax.rollout import run_episodes
 
 Array = jax.Array
@@ -165,7 +165,15 @@ def iteration(
     key, key_roll, key_updates = jax.random.split(carry.key, 3)
     learner = carry.learner
     episodes = run_episodes(
-        env, algo.act, algo.init_hidden, learner.params, key_roll, config.n_envs, carry.t_env, True
+        env,
+        algo.act,
+        algo.init_hidden,
+        learner.params,
+        key_roll,
+        config.n_envs,
+        carry.t_env,
+        True,
+        training_execution(algo, config),
     )
     buffer = buffer_add(carry.buffer, episodes)
     t_env = carry.t_env + jnp.sum(episodes.mask).astype(jnp.int32)
@@ -234,17 +242,49 @@ def chunk_metrics(per_iteration: dict[str, Array]) -> dict[str, Array]:
     return out
 
 
+def training_execution(algo: Algorithm, config: Config) -> ExecuteFn | None:
+    """What training rollouts execute: each agent's own action (``None``) or, under
+    ``execute: transformed``, the algorithm's transformed joint action."""
+    if config.execute == "decentralised":
+        return None
+    if algo.transformed_execution is None:
+        raise ConfigError(
+            f"config field 'execute' = {config.execute!r} is invalid: {config.algo!r} has no "
+            "transformed execution"
+        )
+    return algo.transformed_execution
+
+
 def evaluate(
     algo: Algorithm, config: Config, env: Env, params, key: Array, t_env: Array
 ) -> dict[str, Array]:
-    """Greedy (deterministic) episodes: mean return and win rate."""
-    episodes = run_episodes(
-        env, algo.act, algo.init_hidden, params, key, config.eval_episodes, t_env, False
-    )
-    return {
-        "eval_return": jnp.mean(episodes.episode_return),
-        "eval_win_rate": jnp.mean(episodes.won.astype(jnp.float32)),
-    }
+    """Greedy (deterministic) episodes, each agent executing its own action: mean return and
+    win rate. Under ``execute: transformed`` the same episodes (same keys) are also run with
+    the transformed joint action executed, as ``eval_return_transformed`` and
+    ``eval_win_rate_transformed``."""
+
+    def greedy(execute, suffix):
+        episodes = run_episodes(
+            env,
+            algo.act,
+            algo.init_hidden,
+            params,
+            key,
+            config.eval_episodes,
+            t_env,
+            False,
+            execute,
+        )
+        return {
+            f"eval_return{suffix}": jnp.mean(episodes.episode_return),
+            f"eval_win_rate{suffix}": jnp.mean(episodes.won.astype(jnp.float32)),
+        }
+
+    metrics = greedy(None, "")
+    execute = training_execution(algo, config)
+    if execute is not None:
+        metrics |= greedy(execute, "_transformed")
+    return metrics
 
 
 def env_has_win(env: Env) -> bool:

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 
 from envs.core import Env
-from ignt_jax.algos.base import ActFn
+from ignt_jax.algos.base import ActFn, ExecuteFn
 from ignt_jax.buffer import Episode
 
 Array = jax.Array
@@ -46,8 +46,14 @@ def run_episodes(
     n_envs: int,
     t_env: Array,
     explore: bool,
+    execute: ExecuteFn | None = None,
 ) -> Episode:
-    """``n_envs`` episodes under policy ``act`` -> :class:`Episode` with leaves ``[B, ...]``."""
+    """``n_envs`` episodes under policy ``act`` -> :class:`Episode` with leaves ``[B, ...]``.
+
+    ``execute`` (``None``: each agent's own action) maps the agents' joint action to the one
+    the env executes. The episode records the agents' own actions and last-action inputs
+    either way: they are what the policies chose and what each agent knows.
+    """
     key_reset, key_steps = jax.random.split(key)
     obs, env_state = jax.vmap(env.reset)(jax.random.split(key_reset, n_envs))
     n_in = action_input_dim(env)
@@ -67,8 +73,11 @@ def run_episodes(
         env_state, obs, hidden, last_action, active = carry
         key_act, key_env = jax.random.split(key)
         avail = avail_fn(env_state)
+        state = global_state(env_state)
         actions, hidden = act(params, hidden, obs, last_action, avail, key_act, t_env, explore)
         env_actions, action_inputs = to_env(actions)
+        if execute is not None:
+            env_actions, _ = to_env(execute(params, state, actions))
         next_obs, next_state, reward, done, info = step_env(
             jax.random.split(key_env, n_envs), env_state, env_actions
         )
@@ -79,7 +88,7 @@ def run_episodes(
         next_obs = frozen(next_obs, obs)
         record = {
             "obs": obs,
-            "state": global_state(env_state),
+            "state": state,
             "avail": avail,
             "actions": actions,
             "action_inputs": action_inputs.astype(jnp.float32),

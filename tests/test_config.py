@@ -32,7 +32,7 @@ def test_frozen():
         ("seeds", 2.5, "of type int"),
         ("lr", float("nan"), "finite"),
         ("batch_size", 64, "<= buffer_size"),
-        ("execute", "transformed", "decentralised"),
+        ("execute", "joint", "'decentralised' (each agent's own action) or 'transformed'"),
     ],
 )
 def test_bad_values_name_the_field(field, value, phrase):

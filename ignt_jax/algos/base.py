@@ -29,6 +29,10 @@ class LearnerState:
 #     key, t_env, explore) -> (actions [B, N] or [B, N, d], hidden)
 ActFn = Callable[..., tuple[Array, Array]]
 
+# execute(params, state [B, S], actions [B, N, d]) -> the joint action the env executes, of
+# the same shape (centralised: it may mix the agents' actions)
+ExecuteFn = Callable[[Any, Array, Array], Array]
+
 
 @dataclass(frozen=True)
 class Algorithm:
@@ -42,6 +46,9 @@ class Algorithm:
       step on a batch of replayed episodes; ``metrics`` is a dict of scalars, ``"loss"``
       among them
     * ``target_update_interval``: refresh ``target_params`` every this many episodes
+    * ``transformed_execution``: see :data:`ExecuteFn`; what the env executes under
+      ``execute: transformed`` (IGNT-MAC's ``F(u)``), ``None`` where an algorithm has no
+      transform
     """
 
     init: Callable[[Array], LearnerState]
@@ -49,3 +56,4 @@ class Algorithm:
     act: ActFn
     update: Callable[..., tuple[LearnerState, dict[str, Array]]]
     target_update_interval: int
+    transformed_execution: ExecuteFn | None = None

@@ -95,6 +95,12 @@ def make_nets(config: Config, env: Env) -> MACNets:
             f"config field 'algo' = {config.algo!r} is invalid for {config.env!r}: FOP's soft "
             "values need discrete actions"
         )
+    if config.execute == "transformed" and env.discrete:
+        raise ConfigError(
+            f"config field 'execute' = 'transformed' is invalid for {config.env!r}: F maps the "
+            "one-hot joint action to real vectors, which a discrete env cannot execute "
+            "(continuous actions only)"
+        )
     return MACNets(
         actor=RecurrentAgent(config.hidden_dim, actor_out),
         encoder=RecurrentAgent(config.hidden_dim, config.hidden_dim),
@@ -269,6 +275,20 @@ def make_actor_act(nets: MACNets):
     return act
 
 
+def make_transformed_execution(nets: MACNets):
+    """``execute: transformed`` (see ``ignt_jax.algos.base.ExecuteFn``): the joint action
+    ``F(u)`` of the first critic's transform, executed in place of ``u`` (pre-squash; the
+    rollout squashes it as it squashes ``u``). Continuous actions only."""
+
+    def execute(params, state, actions):
+        first = jax.tree.map(lambda x: x[0], params["critic"]["transform"])
+        cond = state if nets.condition_on_state else None
+        u_tilde, _ = nets.transform.apply(first, actions, cond)
+        return u_tilde
+
+    return execute
+
+
 # ----- the losses -------------------------------------------------------------------------
 def mac_losses(
     nets: MACNets,
@@ -432,4 +452,5 @@ def make_mac(config: Config, env: Env) -> Algorithm:
         act=make_actor_act(nets),
         update=update,
         target_update_interval=config.target_update_interval,
+        transformed_execution=None if nets.discrete else make_transformed_execution(nets),
     )
