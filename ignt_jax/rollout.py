@@ -7,6 +7,8 @@ PyMARL's episode runner, vectorised, with ``terminated`` and ``truncated`` kept 
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 
@@ -54,6 +56,25 @@ def run_episodes(
     the env executes. The episode records the agents' own actions and last-action inputs
     either way: they are what the policies chose and what each agent knows.
     """
+    # The env states are not used here: under jit their stacking is dead code, removed.
+    return run_episodes_with_states(
+        env, act, init_hidden, params, key, n_envs, t_env, explore, execute
+    )[0]
+
+
+def run_episodes_with_states(
+    env: Env,
+    act: ActFn,
+    init_hidden,
+    params,
+    key: Array,
+    n_envs: int,
+    t_env: Array,
+    explore: bool,
+    execute: ExecuteFn | None = None,
+) -> tuple[Episode, Any]:
+    """:func:`run_episodes`, also returning the env states ``[B, T + 1, ...]`` (the state
+    before each step, then the final one; frozen after an episode ends), e.g. for renders."""
     key_reset, key_steps = jax.random.split(key)
     obs, env_state = jax.vmap(env.reset)(jax.random.split(key_reset, n_envs))
     n_in = action_input_dim(env)
@@ -96,6 +117,7 @@ def run_episodes(
             "terminated": info["terminated"] & active,
             "mask": active,
             "won": info.get("won", jnp.zeros_like(done)) & active,
+            "env_state": env_state,
         }
         carry = (next_state, next_obs, hidden, action_inputs.astype(jnp.float32), active & ~done)
         return carry, record
@@ -104,7 +126,7 @@ def run_episodes(
     final_state, final_obs = carry[0], carry[1]
     swap = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731  [T, B, ...] -> [B, T, ...]
     append = lambda seq, last: jnp.concatenate([swap(seq), last[:, None]], axis=1)  # noqa: E731
-    return Episode(
+    episode = Episode(
         obs=append(steps["obs"], final_obs),
         state=append(steps["state"], global_state(final_state)),
         avail=append(steps["avail"], avail_fn(final_state)),
@@ -115,3 +137,5 @@ def run_episodes(
         mask=swap(steps["mask"]),
         won=jnp.any(steps["won"], axis=0),
     )
+    states = jax.tree.map(append, steps["env_state"], final_state)
+    return episode, states

@@ -5,7 +5,8 @@ metrics, draws progress, checks for NaN/inf, and checkpoints. With no arguments 
 IGNT-MAC (``vdn_ignt``) training on cooperative navigation and prints where its results are.
 
 Run directory: ``config.json``, ``metrics.csv`` / ``metrics.jsonl`` (one row per seed per
-evaluation), ``checkpoints/``, ``learning_curve.png``. ``--resume DIR`` continues an
+evaluation), ``checkpoints/``, ``learning_curve.png`` and, with ``--render`` (MPE envs),
+``episode.gif``. ``--resume DIR`` continues an
 interrupted run from its last checkpoint, to the same final metrics as an uninterrupted run.
 """
 
@@ -30,6 +31,7 @@ from ignt_jax.checkpoint import (
     save_checkpoint,
 )
 from ignt_jax.config import Config, ConfigError
+from ignt_jax.episode_gif import check_renderable, write_episode_gif
 from ignt_jax.loop import budget_reached, env_has_win, make_train, seed_keys
 from ignt_jax.metrics import MetricsWriter
 from ignt_jax.sweep import process_seeds, seed_sharding, shard_seeds
@@ -64,16 +66,20 @@ def run(
     resume: bool = False,
     quiet: bool = False,
     stop_after: int | None = None,
+    render: bool = False,
 ) -> Path:
     """Train ``config.seeds`` seeds side by side; ``-> run directory``.
 
     ``stop_after`` ends the run after that many chunks (checkpointed), as an interruption
-    would; ``resume=True`` then continues it.
+    would; ``resume=True`` then continues it. ``render`` writes ``episode.gif``, a greedy
+    episode of the first seed's final policy (MPE envs).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_dir = out / "checkpoints"
     env = envs.make(config.env, **config.env_params)
+    if render:
+        check_renderable(env)  # before training, not after it
     init, step, plan = make_train(config, env)
     has_win = env_has_win(env)
     seeds = [config.seed + k for k in range(config.seeds)]
@@ -114,6 +120,9 @@ def run(
         if interrupted and not finished:
             return out
     plot(out)
+    if render:
+        first_seed = jax.tree.map(lambda x: x[0], carry.learner.params)
+        write_episode_gif(config, env, first_seed, out / "episode.gif", seed=config.seed)
     return out
 
 
@@ -166,6 +175,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", help="run directory (default: runs/<algo>_<env>_<time>)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
     parser.add_argument("--quiet", action="store_true")
+    parser.add_argument(
+        "--render",
+        action="store_true",
+        help="write episode.gif, a greedy episode of the first seed's policy (MPE envs)",
+    )
     hosts = parser.add_argument_group("several hosts (each runs its own block of --seeds seeds)")
     hosts.add_argument("--coordinator", help="host:port of process 0, for jax.distributed")
     hosts.add_argument("--num-processes", type=int, default=1)
@@ -232,9 +246,17 @@ def main(argv: list[str] | None = None) -> int:
             seed=process_seeds(config.seed, config.seeds, jax.process_index())[0]
         )
         out = str(Path(out) / f"process_{jax.process_index()}")
-    run_dir = run(config, out, resume=bool(args.resume), quiet=args.quiet)
+    if args.render:
+        try:
+            check_renderable(envs.make(config.env, **config.env_params))
+        except TypeError as err:
+            print(f"error: --render: {err}", file=sys.stderr)
+            return 2
+    run_dir = run(config, out, resume=bool(args.resume), quiet=args.quiet, render=args.render)
+    gif = ", episode.gif" if args.render else ""
     print(
-        f"results: {run_dir.resolve()} (config.json, metrics.csv, learning_curve.png, checkpoints/)"
+        f"results: {run_dir.resolve()} (config.json, metrics.csv, learning_curve.png{gif}, "
+        "checkpoints/)"
     )
     return 0
 
