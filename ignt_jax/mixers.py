@@ -23,9 +23,11 @@ Array = jax.Array
 
 
 def masked_mean(x: Array, mask: Array) -> Array:
-    """``Σ mask·x / Σ mask`` (PyMARL's masked average); an all-padded batch gives 0, not NaN."""
+    """``Σ mask·x / Σ mask`` over the entries of ``x`` (PyMARL's masked average), ``mask``
+    broadcast to ``x``'s shape first (``mask [T, B, 1]`` with ``x [T, B, N]`` averages over
+    all ``N`` entries of each real step); an all-padded batch gives 0, not NaN."""
     x = jnp.asarray(x)
-    mask = jnp.asarray(mask, x.dtype)
+    mask = jnp.broadcast_to(jnp.asarray(mask, x.dtype), x.shape)
     return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
 
 

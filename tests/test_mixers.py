@@ -181,6 +181,9 @@ def test_masked_losses_ignore_padding():
     tb = {k: np.stack([v, v]) for k, v in LOSS_IN.items()}
     np.testing.assert_allclose(qtran_losses(**tb)["loss"], base["loss"], rtol=1e-6)
     assert float(masked_mean(jnp.ones(3), jnp.zeros(3))) == 0.0
+    # A broadcast mask counts every entry it covers: steps 0 and 2 of [3, 2] are real.
+    x = jnp.arange(6.0).reshape(3, 2)
+    assert float(masked_mean(x, jnp.array([[1.0], [0.0], [1.0]]))) == (0 + 1 + 4 + 5) / 4
 
 
 def test_fop_mixer_by_hand():

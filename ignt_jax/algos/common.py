@@ -1,4 +1,7 @@
-"""Pieces every learner uses on a replayed batch: inputs, masked means, optimisers."""
+"""Pieces every learner uses on a replayed batch: inputs, masked means, optimisers.
+
+``masked_mean`` is :func:`ignt_jax.mixers.masked_mean` (QTRAN's losses use it too).
+"""
 
 from __future__ import annotations
 
@@ -8,6 +11,7 @@ import optax
 
 from ignt_jax.buffer import Episode
 from ignt_jax.config import Config
+from ignt_jax.mixers import masked_mean
 from ignt_jax.networks import agent_inputs
 
 Array = jax.Array
@@ -29,12 +33,6 @@ def zero_hidden(n_agents: int, hidden_dim: int):
         return jnp.zeros((batch, n_agents, hidden_dim))
 
     return init_hidden
-
-
-def masked_mean(x: Array, mask: Array) -> Array:
-    """Mean of ``x`` over the entries where ``mask`` (broadcast) is set; 0 if none are."""
-    mask = jnp.broadcast_to(mask, x.shape).astype(x.dtype)
-    return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
 
 
 def critics_td_loss(q: Array, targets: Array, mask: Array) -> Array:
