@@ -11,7 +11,7 @@ Nothing here knows about files or the command line.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import jax
@@ -137,6 +137,36 @@ def make_train(
     return init, step, plan
 
 
+def run_chunks(
+    step: Callable[[TrainCarry], tuple[TrainCarry, dict]],
+    carry: TrainCarry,
+    config: Config,
+    plan: TrainPlan,
+    n_chunks: int | None = None,
+) -> Iterator[tuple[int, TrainCarry, dict, bool]]:
+    """Run chunks of a (vmapped) ``step`` from ``carry``; after each one yield ``(chunks
+    completed, carry, metrics on the host, last)``.
+
+    The stop rule of every driver: with ``n_chunks`` that many chunks; otherwise until every
+    seed has taken ``config.total_steps`` real env steps (:func:`budget_reached`, checked on
+    the carry first, so a finished run yields nothing) or ``plan.max_chunks`` chunks are done.
+    """
+    chunk = int(np.max(np.asarray(jax.device_get(carry.chunk))))
+    start = chunk
+    if n_chunks is None and budget_reached(config, jax.device_get(carry.t_env)):
+        return
+    last = False
+    while not last:
+        carry, metrics = step(carry)
+        chunk += 1
+        metrics = jax.device_get(metrics)
+        if n_chunks is not None:
+            last = chunk - start >= n_chunks
+        else:
+            last = budget_reached(config, metrics["env_steps"]) or chunk >= plan.max_chunks
+        yield chunk, carry, metrics, last
+
+
 def train_seeds(
     config: Config, env: Env | None = None, n_chunks: int | None = None
 ) -> tuple[TrainCarry, list[dict]]:
@@ -147,15 +177,12 @@ def train_seeds(
     The notebook / experiment counterpart of the CLI driver: no files, no checkpoints.
     """
     init, step, plan = make_train(config, env)
-    carry = jax.jit(jax.vmap(init))(seed_keys(config))
-    step = jax.jit(jax.vmap(step))
-    history = []
-    for _ in range(plan.max_chunks if n_chunks is None else n_chunks):
-        carry, metrics = step(carry)
-        history.append(jax.device_get(metrics))
-        if n_chunks is None and budget_reached(config, history[-1]["env_steps"]):
-            break
-    return carry, history
+    start = jax.jit(jax.vmap(init))(seed_keys(config))
+    final, history = start, []
+    for _, carry, metrics, _ in run_chunks(jax.jit(jax.vmap(step)), start, config, plan, n_chunks):
+        final = carry
+        history.append(metrics)
+    return final, history
 
 
 def iteration(

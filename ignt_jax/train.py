@@ -32,7 +32,7 @@ from ignt_jax.checkpoint import (
 )
 from ignt_jax.config import Config, ConfigError
 from ignt_jax.episode_gif import check_renderable, write_episode_gif
-from ignt_jax.loop import budget_reached, env_has_win, make_train, seed_keys
+from ignt_jax.loop import env_has_win, make_train, run_chunks, seed_keys
 from ignt_jax.metrics import MetricsWriter
 from ignt_jax.sweep import process_seeds, seed_sharding, shard_seeds
 
@@ -102,26 +102,20 @@ def run(
 
     step_fn = jax.jit(jax.vmap(step), donate_argnums=0)
     started = time.time()
-    chunk = start_chunk
-    # The budget counts real env steps: go on until every seed has taken total_steps.
-    finished = budget_reached(config, jax.device_get(carry.t_env))
-    while not finished:
-        carry, metrics = step_fn(carry)
-        chunk += 1
-        metrics = jax.device_get(metrics)
+    final = carry  # donated to the first chunk: only ``final`` is live after the loop
+    for chunk, final, metrics, finished in run_chunks(step_fn, carry, config, plan):
         check_finite(metrics, seeds)
         writer.write_rows(chunk_rows(metrics, seeds, chunk, config.algo, has_win))
-        finished = budget_reached(config, metrics["env_steps"]) or chunk >= plan.max_chunks
         interrupted = stop_after is not None and chunk >= stop_after
         if chunk % config.checkpoint_every == 0 or finished or interrupted:
-            save_checkpoint(ckpt_dir, chunk, carry, {"config": config.to_dict()})
+            save_checkpoint(ckpt_dir, chunk, final, {"config": config.to_dict()})
         if not quiet:
             progress(chunk, config.total_steps, metrics, time.time() - started)
         if interrupted and not finished:
             return out
     plot(out)
     if render:
-        first_seed = jax.tree.map(lambda x: x[0], carry.learner.params)
+        first_seed = jax.tree.map(lambda x: x[0], final.learner.params)
         write_episode_gif(config, env, first_seed, out / "episode.gif", seed=config.seed)
     return out
 

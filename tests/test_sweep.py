@@ -105,3 +105,15 @@ def test_two_processes_on_localhost_train_disjoint_seed_blocks(tmp_path):
         header = lines[0].split(",")
         seeds += [int(line.split(",")[header.index("seed")]) for line in lines[1:]]
     assert sorted(seeds) == [0, 1, 2, 3]
+
+
+def test_importing_the_library_leaves_jax_uninitialised():
+    """``jax.distributed.initialize`` must come before the backend starts: no module may start
+    it at import (an MPE module once did, with a module-level ``jnp.array``)."""
+    code = (
+        "import jax._src.xla_bridge as xb\n"
+        "import ignt_jax.train, ignt_jax.episode_gif, envs.mpe, envs.smac, envs.games\n"
+        "assert not xb.backends_are_initialized(), 'a module started the JAX backend'\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=300)

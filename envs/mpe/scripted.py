@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 ARENA_SOFT = 0.7
 ARENA_EDGE = 0.9
@@ -28,7 +29,8 @@ WALL_PUSH = 0.5
 COAST = 0.4  # how far a moving agent coasts per unit speed: dt / damping
 BRAKE = 0.3
 # the unit move of discrete actions 1..4: -x, +x, -y, +y
-MOVES = jnp.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+# numpy, not jnp: importing a module must not start JAX's backend (jax.distributed needs that)
+MOVES = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]], np.float32)
 
 
 def direction_to_action(direction: jax.Array, continuous: bool) -> jax.Array:
@@ -40,7 +42,7 @@ def direction_to_action(direction: jax.Array, continuous: bool) -> jax.Array:
         return jnp.stack(
             [0.0, jnp.maximum(-x, 0), jnp.maximum(x, 0), jnp.maximum(-y, 0), jnp.maximum(y, 0)]
         ).astype(jnp.float32)
-    move = 1 + jnp.argmax(MOVES.astype(unit.dtype) @ unit)
+    move = 1 + jnp.argmax(jnp.asarray(MOVES, unit.dtype) @ unit)
     return jnp.where(norm > 0, move, 0).astype(jnp.int32)
 
 
