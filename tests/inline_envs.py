@@ -79,15 +79,11 @@ def learner_and_batch(config, env: Env, n_episodes: int = 4):
     from ignt_jax.rollout import run_episodes
 
     algo_fns = make_algorithm(config, env)
-    learner = algo_fns.init(jax.random.PRNGKey(0))
-    episodes = run_episodes(
-        env,
-        algo_fns.act,
-        algo_fns.init_hidden,
-        learner.params,
-        jax.random.PRNGKey(1),
-        n_episodes,
-        jnp.int32(0),
-        True,
-    )
+    # Jitted: run eagerly, each op of the init and the rollout is compiled on its own (slower).
+    learner = jax.jit(algo_fns.init)(jax.random.PRNGKey(0))
+    episodes = jax.jit(
+        lambda params, key: run_episodes(
+            env, algo_fns.act, algo_fns.init_hidden, params, key, n_episodes, jnp.int32(0), True
+        )
+    )(learner.params, jax.random.PRNGKey(1))
     return algo_fns, learner, episodes

@@ -31,7 +31,7 @@ SMALL = SMALL_NETS
 def test_number_of_critics_follows_the_reference(algo, critics, expected):
     config = Config(algo=algo, env="inline", critics=critics, **SMALL)
     assert config.n_critics == expected
-    learner = make_algorithm(config, CountdownEnv()).init(jax.random.PRNGKey(0))
+    learner = jax.jit(make_algorithm(config, CountdownEnv()).init)(jax.random.PRNGKey(0))
     critic = learner.params["critic"]
     sizes = {leaf.shape[0] for leaf in jax.tree.leaves(critic)}
     assert sizes == {expected}
@@ -78,23 +78,18 @@ def test_targets_and_actor_use_the_lower_critic(algo):
     nets = make_nets(one, env)
     ent = target_entropy(one, env)
     key, t_env = jax.random.PRNGKey(2), jnp.int32(0)
-    _, m1 = mac_losses(nets, one, ent, learner.params, learner.params["critic"], ep, key, t_env)
-    _, m2 = mac_losses(nets, two, ent, params_two, stacked, ep, key, t_env)
+
+    def losses(config):
+        return jax.jit(lambda p, t: mac_losses(nets, config, ent, p, t, ep, key, t_env)[1])
+
+    m1 = losses(one)(learner.params, learner.params["critic"])
+    m2 = losses(two)(params_two, stacked)
     np.testing.assert_allclose(m2["actor_loss"], m1["actor_loss"], rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(m2["td_error_abs"], m1["td_error_abs"], rtol=1e-5, atol=1e-6)
     # Each critic is fitted to the same target: the loss of two is the first's plus that of
     # the shifted one alone (its Q_jt is the first's + N·δ, for VDN and for FOP's mixer, whose
     # Σ V_i moves by N·δ while every Q_i − V_i stays).
-    _, m_shifted = mac_losses(
-        nets,
-        one,
-        ent,
-        learner.params | {"critic": shifted_critic},
-        learner.params["critic"],
-        ep,
-        key,
-        t_env,
-    )
+    m_shifted = losses(one)(learner.params | {"critic": shifted_critic}, learner.params["critic"])
     np.testing.assert_allclose(
         m2["critic_loss"], m1["critic_loss"] + m_shifted["critic_loss"], rtol=1e-5
     )

@@ -54,18 +54,23 @@ def test_value_based_and_discrete_runs_reject_transformed_execution():
 def test_rollout_executes_the_transformed_joint_action():
     env = envs.make(GAME)
     algo = make_algorithm(config("vdn_ignt", "transformed"), env)
-    params = perturbed(algo.init(jax.random.PRNGKey(0)).params, jax.random.PRNGKey(1))
-    run = lambda execute: run_episodes(  # noqa: E731
-        env,
-        algo.act,
-        algo.init_hidden,
-        params,
-        jax.random.PRNGKey(2),
-        64,
-        jnp.int32(0),
-        True,
-        execute,
-    )
+    params = perturbed(jax.jit(algo.init)(jax.random.PRNGKey(0)).params, jax.random.PRNGKey(1))
+
+    def run(execute):
+        return jax.jit(
+            lambda p: run_episodes(
+                env,
+                algo.act,
+                algo.init_hidden,
+                p,
+                jax.random.PRNGKey(2),
+                64,
+                jnp.int32(0),
+                True,
+                execute,
+            )
+        )(params)
+
     own, transformed = run(None), run(algo.transformed_execution)
     # Same keys: the agents chose the same actions, and the replay records them either way.
     np.testing.assert_array_equal(own.actions, transformed.actions)
