@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -137,15 +138,24 @@ def make_train(
     return init, step, plan
 
 
+class ChunkDone(NamedTuple):
+    """What :func:`run_chunks` yields after each chunk."""
+
+    chunk: int  # chunks completed (counting those before a resume)
+    carry: TrainCarry
+    metrics: dict  # on the host, ``[seeds]`` leaves
+    last: bool  # no chunk follows
+
+
 def run_chunks(
     step: Callable[[TrainCarry], tuple[TrainCarry, dict]],
     carry: TrainCarry,
     config: Config,
     plan: TrainPlan,
     n_chunks: int | None = None,
-) -> Iterator[tuple[int, TrainCarry, dict, bool]]:
-    """Run chunks of a (vmapped) ``step`` from ``carry``; after each one yield ``(chunks
-    completed, carry, metrics on the host, last)``.
+) -> Iterator[ChunkDone]:
+    """Run chunks of a (vmapped) ``step`` from ``carry``, yielding a :class:`ChunkDone` after
+    each one.
 
     The stop rule of every driver: with ``n_chunks`` that many chunks; otherwise until every
     seed has taken ``config.total_steps`` real env steps (:func:`budget_reached`, checked on
@@ -164,7 +174,7 @@ def run_chunks(
             last = chunk - start >= n_chunks
         else:
             last = budget_reached(config, metrics["env_steps"]) or chunk >= plan.max_chunks
-        yield chunk, carry, metrics, last
+        yield ChunkDone(chunk, carry, metrics, last)
 
 
 def train_seeds(
@@ -179,9 +189,9 @@ def train_seeds(
     init, step, plan = make_train(config, env)
     start = jax.jit(jax.vmap(init))(seed_keys(config))
     final, history = start, []
-    for _, carry, metrics, _ in run_chunks(jax.jit(jax.vmap(step)), start, config, plan, n_chunks):
-        final = carry
-        history.append(metrics)
+    for done in run_chunks(jax.jit(jax.vmap(step)), start, config, plan, n_chunks):
+        final = done.carry
+        history.append(done.metrics)
     return final, history
 
 

@@ -103,15 +103,16 @@ def run(
     step_fn = jax.jit(jax.vmap(step), donate_argnums=0)
     started = time.time()
     final = carry  # donated to the first chunk: only ``final`` is live after the loop
-    for chunk, final, metrics, finished in run_chunks(step_fn, carry, config, plan):
-        check_finite(metrics, seeds)
-        writer.write_rows(chunk_rows(metrics, seeds, chunk, config.algo, has_win))
-        interrupted = stop_after is not None and chunk >= stop_after
-        if chunk % config.checkpoint_every == 0 or finished or interrupted:
-            save_checkpoint(ckpt_dir, chunk, final, {"config": config.to_dict()})
+    for done in run_chunks(step_fn, carry, config, plan):
+        final = done.carry
+        check_finite(done.metrics, seeds)
+        writer.write_rows(chunk_rows(done.metrics, seeds, done.chunk, config.algo, has_win))
+        interrupted = stop_after is not None and done.chunk >= stop_after
+        if done.chunk % config.checkpoint_every == 0 or done.last or interrupted:
+            save_checkpoint(ckpt_dir, done.chunk, final, {"config": config.to_dict()})
         if not quiet:
-            progress(chunk, config.total_steps, metrics, time.time() - started)
-        if interrupted and not finished:
+            progress(done.chunk, config.total_steps, done.metrics, time.time() - started)
+        if interrupted and not done.last:
             return out
     plot(out)
     if render:
