@@ -39,27 +39,11 @@ def to_env_actions(env: Env, actions: Array) -> tuple[Array, Array]:
     return lows + (squashed + 1.0) * 0.5 * (highs - lows), squashed
 
 
-def run_episodes(
-    env: Env,
-    act: ActFn,
-    init_hidden,
-    params,
-    key: Array,
-    n_envs: int,
-    t_env: Array,
-    explore: bool,
-    execute: ExecuteFn | None = None,
-) -> Episode:
-    """``n_envs`` episodes under policy ``act`` -> :class:`Episode` with leaves ``[B, ...]``.
-
-    ``execute`` (``None``: each agent's own action) maps the agents' joint action to the one
-    the env executes. The episode records the agents' own actions and last-action inputs
-    either way: they are what the policies chose and what each agent knows.
-    """
-    # The env states are not used here: under jit their stacking is dead code, removed.
-    return run_episodes_with_states(
-        env, act, init_hidden, params, key, n_envs, t_env, explore, execute
-    )[0]
+def run_episodes(*args, **kwargs) -> Episode:
+    """:func:`run_episodes_with_states` without the env states: ``n_envs`` episodes ->
+    :class:`Episode` with leaves ``[B, ...]`` (under jit the states' stacking is dead code,
+    removed)."""
+    return run_episodes_with_states(*args, **kwargs)[0]
 
 
 def run_episodes_with_states(
@@ -73,8 +57,15 @@ def run_episodes_with_states(
     explore: bool,
     execute: ExecuteFn | None = None,
 ) -> tuple[Episode, Any]:
-    """:func:`run_episodes`, also returning the env states ``[B, T + 1, ...]`` (the state
-    before each step, then the final one; frozen after an episode ends), e.g. for renders."""
+    """``n_envs`` episodes under policy ``act`` -> ``(Episode with leaves [B, ...], env states
+    [B, T + 1, ...])``: the state before each step, then the final one (frozen after an
+    episode ends), e.g. for renders.
+
+    ``explore`` is passed to ``act`` (sampling vs greedy). ``execute`` (``None``: each agent's
+    own action) maps the agents' joint action to the one the env executes. The episode records
+    the agents' own actions and last-action inputs either way: they are what the policies
+    chose and what each agent knows.
+    """
     key_reset, key_steps = jax.random.split(key)
     obs, env_state = jax.vmap(env.reset)(jax.random.split(key_reset, n_envs))
     n_in = action_input_dim(env)
