@@ -5,10 +5,11 @@
     python experiments/reproduce.py qtran-gap --total-steps 2e5        # Fig. 1c
 
 Each (task, algorithm) pair is one run directory under ``--out`` (``python -m ignt_jax.train``
-underneath); at the end a JSON summary of the final evaluation (mean and spread over seeds)
-is printed and a learning-curve plot per task is written, one line per algorithm. Every X is
-run next to X+IGNT and X_mac (IGNT-MAC without the transform) so that the transform's own
-contribution can be read off.
+underneath); started again with the same arguments, the driver resumes unfinished runs from
+their checkpoints and skips finished ones. At the end a JSON summary of the final evaluation
+(mean and spread over seeds) is printed and a learning-curve plot per task is written, one
+line per algorithm. Every X is run next to X+IGNT and X_mac (IGNT-MAC without the transform)
+so that the transform's own contribution can be read off.
 """
 
 from __future__ import annotations
@@ -107,7 +108,10 @@ def main() -> None:
                     }
                 )
             )
-            run_dir = run(config, Path(args.out) / task / algo, quiet=True)
+            run_dir = Path(args.out) / task / algo
+            # An interrupted driver, started again, continues each run from its checkpoint and
+            # skips finished ones (a run's config must not have changed: run() checks it).
+            run(config, run_dir, resume=(run_dir / "checkpoints").is_dir(), quiet=True)
             column = "eval_win_rate" if env.startswith("smac:") else "eval_return"
             summary.setdefault(task, {})[algo] = final_summary(run_dir, column)
             if args.figure == "qtran-gap":
