@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from envs.mpe.env import MPEEnv, MPEState
@@ -40,10 +41,7 @@ def episode_states(states: MPEState, mask: np.ndarray | None = None) -> list[MPE
             f"episode_states: expected one env's states [T + 1, E, 2] and a mask of at most T "
             f"live steps, got p_pos {p_pos.shape} and {live} live steps"
         )
-    return [
-        MPEState(*(np.asarray(getattr(states, f))[t] for f in MPEState.__dataclass_fields__))
-        for t in range(live + 1)
-    ]
+    return [jax.tree.map(lambda x, t=t: np.asarray(x)[t], states) for t in range(live + 1)]
 
 
 def render_frames(env, states: list[MPEState], size_px: int = 320) -> list[np.ndarray]:
