@@ -113,7 +113,7 @@ def worker(fields: dict[str, Any]) -> dict[str, Any]:
 
     import envs
     from ignt_jax.config import Config
-    from ignt_jax.loop import make_train, seed_keys
+    from ignt_jax.loop import make_train, seed_keys, vmap_seeds
 
     config = Config(**fields)
     env = envs.make(config.env, **config.env_params)
@@ -121,13 +121,13 @@ def worker(fields: dict[str, Any]) -> dict[str, Any]:
     keys = seed_keys(config)
 
     t0 = time.perf_counter()
-    init_lowered = jax.jit(jax.vmap(init)).lower(keys)
+    init_lowered = jax.jit(vmap_seeds(init)).lower(keys)
     t1 = time.perf_counter()
     init_compiled = init_lowered.compile()
     t2 = time.perf_counter()
     carry = jax.block_until_ready(init_compiled(keys))
     t3 = time.perf_counter()
-    step_lowered = jax.jit(jax.vmap(step), donate_argnums=0).lower(carry)
+    step_lowered = jax.jit(vmap_seeds(step), donate_argnums=0).lower(carry)
     t4 = time.perf_counter()
     step_compiled = step_lowered.compile()
     t5 = time.perf_counter()
@@ -166,26 +166,28 @@ def worker(fields: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def interleaved_worker(fields: dict[str, Any], seed_counts: list[int], rounds: int) -> dict:
-    """Seed scaling robust to a machine whose speed drifts: every seed count compiled in one
-    process, then their chunks timed in turn (``rounds`` each, after one chunk that fills the
-    replay), so that a slow spell of the machine hits all of them alike."""
+def interleaved_worker(fields: dict[str, Any], variants: dict[str, dict], rounds: int) -> dict:
+    """Configs compared on a machine whose speed drifts: every variant (``fields`` with its
+    overrides) compiled in one process, then their chunks timed in turn (``rounds`` each,
+    after one chunk that fills the replay), so that a slow spell of the machine hits all of
+    them alike. ``median_ratio`` / ``min_ratio``: the last variant's chunk time over the
+    first's."""
     import statistics
 
     import jax
 
     from ignt_jax.config import Config
-    from ignt_jax.loop import make_train, seed_keys
+    from ignt_jax.loop import make_train, seed_keys, vmap_seeds
 
     runs = {}
-    for seeds in seed_counts:
-        config = Config(**fields | {"seeds": seeds})
+    for name, overrides in variants.items():
+        config = Config(**fields | overrides)
         init, step, _ = make_train(config)
-        carry = jax.jit(jax.vmap(init))(seed_keys(config))
-        step = jax.jit(jax.vmap(step), donate_argnums=0)
+        carry = jax.jit(vmap_seeds(init))(seed_keys(config))
+        step = jax.jit(vmap_seeds(step), donate_argnums=0)
         carry, metrics = step(carry)
         jax.block_until_ready(metrics)
-        runs[seeds] = {"step": step, "carry": carry, "chunk_s": []}
+        runs[name] = {"step": step, "carry": carry, "chunk_s": []}
     for _ in range(rounds):
         for run in runs.values():
             start = time.perf_counter()
@@ -193,18 +195,27 @@ def interleaved_worker(fields: dict[str, Any], seed_counts: list[int], rounds: i
             jax.block_until_ready(metrics)
             run["chunk_s"].append(time.perf_counter() - start)
     out = {
-        str(k): {
+        name: {
             "chunk_s": [round(t, 3) for t in r["chunk_s"]],
             "median_chunk_s": round(statistics.median(r["chunk_s"]), 3),
         }
-        for k, r in runs.items()
+        for name, r in runs.items()
     }
-    one, many = min(runs), max(runs)
+    first, *_, last = runs
     out["median_ratio"] = round(
-        statistics.median(runs[many]["chunk_s"]) / statistics.median(runs[one]["chunk_s"]), 3
+        statistics.median(runs[last]["chunk_s"]) / statistics.median(runs[first]["chunk_s"]), 3
     )
-    out["min_ratio"] = round(min(runs[many]["chunk_s"]) / min(runs[one]["chunk_s"]), 3)
+    out["min_ratio"] = round(min(runs[last]["chunk_s"]) / min(runs[first]["chunk_s"]), 3)
     return out
+
+
+def run_interleaved(spec: dict[str, Any], timeout: float) -> dict[str, Any]:
+    """:func:`interleaved_worker` in a child process."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--interleaved-worker", json.dumps(spec)]
+    child = run_child(cmd, ROOT, dict(os.environ), timeout)
+    if child["rc"] != 0:
+        return {"error": f"exit {child['rc']}: {child['stderr'][-2000:]}"}
+    return json.loads(child["stdout"].strip().splitlines()[-1])
 
 
 # ----- child processes --------------------------------------------------------------------
@@ -456,6 +467,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--scaling-rounds", type=int, default=3, help="interleaved chunks per seed count"
     )
+    parser.add_argument(
+        "--length-buckets",
+        type=int,
+        default=0,
+        help="also time QMIX on smac:8m with this many length buckets against 1 (0: skip)",
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     parser.add_argument("--interleaved-worker", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -465,7 +482,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.interleaved_worker:
         spec = json.loads(args.interleaved_worker)
-        print(json.dumps(interleaved_worker(spec["fields"], spec["seeds"], spec["rounds"])))
+        print(json.dumps(interleaved_worker(spec["fields"], spec["variants"], spec["rounds"])))
         return 0
 
     steps, scaling_steps = int(args.steps), int(args.scaling_steps)
@@ -526,15 +543,17 @@ def main(argv: list[str] | None = None) -> int:
                 f"vdn_ignt x{seeds}: {runs[seeds].get('env_steps_per_s', runs[seeds].get('error'))}"
             )
         report["scaling"] = scaling_summary(runs, chunk)
-        spec = {"fields": scaling_fields, "seeds": scaling_seeds, "rounds": args.scaling_rounds}
-        cmd = [sys.executable, str(Path(__file__).resolve()), "--interleaved-worker"]
-        child = run_child([*cmd, json.dumps(spec)], ROOT, dict(os.environ), args.timeout)
-        report["scaling"]["interleaved"] = (
-            json.loads(child["stdout"].strip().splitlines()[-1])
-            if child["rc"] == 0
-            else {"error": f"exit {child['rc']}: {child['stderr'][-2000:]}"}
-        )
+        spec = {
+            "fields": scaling_fields,
+            "variants": {str(k): {"seeds": k} for k in scaling_seeds},
+            "rounds": args.scaling_rounds,
+        }
+        report["scaling"]["interleaved"] = run_interleaved(spec, args.timeout)
         _log(f"interleaved: {report['scaling']['interleaved'].get('median_ratio')}")
+
+    if args.length_buckets:
+        report["length_buckets"] = length_buckets_report(args, steps)
+        _log(f"length buckets: {report['length_buckets'].get('median_ratio')}")
 
     report["targets"] = targets(report)
     report["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
@@ -544,6 +563,32 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         Path(args.out).write_text(text + "\n")
     return 0
+
+
+def length_buckets_report(args: argparse.Namespace, steps: int) -> dict[str, Any]:
+    """QMIX (PyMARL's SMAC defaults) on ``smac:8m``, whose episodes mostly end well before the
+    limit of 120 steps: ``length_buckets`` 1 (every update over 120 steps) against
+    ``args.length_buckets``, interleaved. Also the compile time of each (one process each)."""
+    fields = {
+        "algo": "qmix",
+        "env": "smac:8m",
+        "seed": args.seed,
+        "total_steps": steps,
+        "eval_interval": max(1, steps // args.scaling_chunks),
+    }
+    variants = {
+        "1": {"length_buckets": 1},
+        str(args.length_buckets): {"length_buckets": args.length_buckets},
+    }
+    spec = {"fields": fields, "variants": variants, "rounds": args.scaling_rounds}
+    out = {"settings": fields} | run_interleaved(spec, args.timeout)
+    out["note"] = (
+        "median_ratio: chunk time with the buckets over chunk time without (< 1 is faster)"
+    )
+    for name, overrides in variants.items():
+        single = measure_ours(fields | overrides, args.timeout)
+        out.setdefault(name, {})["separate_process"] = single
+    return out
 
 
 def scaling_summary(runs: dict[int, dict[str, Any]], chunk: int) -> dict[str, Any]:

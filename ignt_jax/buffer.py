@@ -77,6 +77,24 @@ def buffer_sample(buffer: EpisodeBuffer, key: Array, batch_size: int) -> Episode
     return jax.tree.map(lambda x: x[idx], buffer.data)
 
 
+def cut_episodes(episodes: Episode, length: int) -> Episode:
+    """A batch of episodes (leaves ``[B, T(+1), ...]``) cut to its first ``length`` steps:
+    ``[B, length(+1), ...]``. Exact for every loss when no episode is longer than ``length``
+    (the steps cut off are padding)."""
+    steps = slice(None, length)
+    with_next = slice(None, length + 1)  # obs, state and avail keep the state after the last step
+    return episodes.replace(
+        obs=episodes.obs[:, with_next],
+        state=episodes.state[:, with_next],
+        avail=episodes.avail[:, with_next],
+        actions=episodes.actions[:, steps],
+        action_inputs=episodes.action_inputs[:, steps],
+        reward=episodes.reward[:, steps],
+        terminated=episodes.terminated[:, steps],
+        mask=episodes.mask[:, steps],
+    )
+
+
 def time_major(episodes: Episode) -> Episode:
     """``[B, T, ...] -> [T, B, ...]`` for every per-step leaf (``won`` stays ``[B]``)."""
     return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1) if x.ndim >= 2 else x, episodes)

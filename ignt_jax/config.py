@@ -48,6 +48,11 @@ class Config:
     buffer_size: int = 5000  # episodes
     batch_size: int = 32  # episodes per update
     updates_per_iteration: int = 1
+    # Updates run on the sampled batch cut to the shortest of this many evenly spaced lengths
+    # (up to the episode limit) that holds its longest episode, as PyMARL cuts each batch to
+    # its longest episode (max_t_filled); the losses are unchanged (padding is masked). 1: every
+    # update runs over the whole episode limit. Each length compiles its own update.
+    length_buckets: int = 1
     # ----- optimisation
     gamma: float = 0.99
     lr: float = 5e-4  # critic / Q-network learning rate
@@ -174,6 +179,7 @@ def _validate(c: Config) -> None:
         "buffer_size",
         "batch_size",
         "updates_per_iteration",
+        "length_buckets",
         "target_update_interval",
         "hidden_dim",
         "mixing_embed_dim",

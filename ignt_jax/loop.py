@@ -4,12 +4,14 @@
 chunk of ``iterations`` iterations under ``lax.scan`` — roll out ``n_envs`` episodes, insert
 them into the replay, take ``updates_per_iteration`` gradient steps once the replay holds a
 batch, refresh the target parameters every ``target_update_interval`` episodes — followed by
-one greedy evaluation. ``step`` is jitted once; a seed sweep is ``jax.vmap`` over the carry.
-Nothing here knows about files or the command line.
+one greedy evaluation. ``step`` is jitted once; a seed sweep is ``jax.vmap`` over the carry
+(:func:`vmap_seeds`, which names the seed axis). Nothing here knows about files or the command
+line.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -22,13 +24,23 @@ from flax import struct
 
 import envs
 from envs.core import Env
-from ignt_jax.algos.base import Algorithm, ExecuteFn, LearnerState
+from ignt_jax.algos.base import Algorithm, ExecuteFn, LearnerState, UpdateFn
 from ignt_jax.algos.registry import make_algorithm
-from ignt_jax.buffer import EpisodeBuffer, buffer_add, buffer_init, buffer_sample
+from ignt_jax.buffer import EpisodeBuffer, buffer_add, buffer_init, buffer_sample, cut_episodes
 from ignt_jax.config import Config, ConfigError
 from ignt_jax.rollout import run_episodes
 
 Array = jax.Array
+
+# The name of the vmapped seed axis (:func:`vmap_seeds`): seeds share a length bucket over it.
+SEED_AXIS = "seed"
+
+
+def vmap_seeds(fn: Callable) -> Callable:
+    """``jax.vmap`` over the leading seed axis, named :data:`SEED_AXIS`. Use it for ``init`` and
+    ``step``: a plain ``jax.vmap`` gives the same results, but with ``length_buckets > 1`` each
+    seed then picks its own batch length, which vmap turns into computing every length."""
+    return jax.vmap(fn, axis_name=SEED_AXIS)
 
 
 @struct.dataclass
@@ -92,6 +104,15 @@ def make_train(
     """``-> (init, step, plan)``; ``env`` defaults to ``envs.make(config.env, **env_params)``."""
     env = env if env is not None else envs.make(config.env, **config.env_params)
     algo = make_algorithm(config, env)
+    if config.length_buckets > env.max_steps:
+        raise ConfigError(
+            f"config field 'length_buckets' = {config.length_buckets} is invalid: must be <= "
+            f"the episode limit of {config.env!r} ({env.max_steps})"
+        )
+    algo = dataclasses.replace(
+        algo,
+        update=length_bucketed(algo.update, bucket_lengths(env.max_steps, config.length_buckets)),
+    )
     plan = make_plan(config, env)
 
     def init(key: Array) -> TrainCarry:
@@ -187,12 +208,49 @@ def train_seeds(
     The notebook / experiment counterpart of the CLI driver: no files, no checkpoints.
     """
     init, step, plan = make_train(config, env)
-    start = jax.jit(jax.vmap(init))(seed_keys(config))
+    start = jax.jit(vmap_seeds(init))(seed_keys(config))
     final, history = start, []
-    for done in run_chunks(jax.jit(jax.vmap(step)), start, config, plan, n_chunks):
+    for done in run_chunks(jax.jit(vmap_seeds(step)), start, config, plan, n_chunks):
         final = done.carry
         history.append(done.metrics)
     return final, history
+
+
+def bucket_lengths(limit: int, buckets: int) -> tuple[int, ...]:
+    """The batch lengths updates may run on: ``buckets`` evenly spaced lengths, the last one
+    the episode limit (``limit``)."""
+    return tuple(sorted({math.ceil(limit * k / buckets) for k in range(1, buckets + 1)}))
+
+
+def max_over_seeds(x: Array) -> Array:
+    """``x``'s maximum over the seeds of a :func:`vmap_seeds` sweep, ``x`` itself where no seed
+    axis is bound (one seed, or a plain ``jax.vmap``). A value shared by every seed is not
+    batched, so a ``lax.switch`` on it stays a branch instead of becoming a select of all."""
+    try:
+        return jax.lax.pmax(x, SEED_AXIS)
+    except NameError:  # no axis of that name: JAX's error for an unbound axis
+        return x
+
+
+def length_bucketed(update: UpdateFn, lengths: tuple[int, ...]) -> UpdateFn:
+    """``update`` run on the batch cut to the shortest of ``lengths`` that holds its longest
+    episode (the longest over the seeds of a sweep), as PyMARL cuts a batch to ``max_t_filled``.
+    One branch per length under ``lax.switch``; only the chosen one runs."""
+    if len(lengths) == 1:
+        return update
+
+    def cut_update(length: int) -> UpdateFn:
+        return lambda learner, batch, key, t_env: update(
+            learner, cut_episodes(batch, length), key, t_env
+        )
+
+    def bucketed(learner: LearnerState, batch, key: Array, t_env: Array):
+        longest = max_over_seeds(jnp.max(batch.length))
+        index = jnp.searchsorted(jnp.asarray(lengths), longest)  # first length >= longest
+        branches = [cut_update(length) for length in lengths]
+        return jax.lax.switch(index, branches, learner, batch, key, t_env)
+
+    return bucketed
 
 
 def iteration(

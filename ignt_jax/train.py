@@ -32,7 +32,7 @@ from ignt_jax.checkpoint import (
 )
 from ignt_jax.config import Config, ConfigError
 from ignt_jax.episode_gif import check_renderable, write_episode_gif
-from ignt_jax.loop import env_has_win, make_train, run_chunks, seed_keys
+from ignt_jax.loop import env_has_win, make_train, run_chunks, seed_keys, vmap_seeds
 from ignt_jax.metrics import MetricsWriter
 from ignt_jax.sweep import process_seeds, seed_sharding, shard_seeds
 
@@ -85,7 +85,7 @@ def run(
     seeds = [config.seed + k for k in range(config.seeds)]
 
     sharding = seed_sharding(config.seeds)
-    carry = shard_seeds(jax.jit(jax.vmap(init))(seed_keys(config)), sharding)
+    carry = shard_seeds(jax.jit(vmap_seeds(init))(seed_keys(config)), sharding)
     start_chunk = 0
     writer = MetricsWriter(out, step_key="chunk")
     if resume:
@@ -100,7 +100,7 @@ def run(
         writer.truncate_after(start_chunk)
     config.to_json(out / "config.json")
 
-    step_fn = jax.jit(jax.vmap(step), donate_argnums=0)
+    step_fn = jax.jit(vmap_seeds(step), donate_argnums=0)
     started = time.time()
     final = carry  # donated to the first chunk: only ``final`` is live after the loop
     for done in run_chunks(step_fn, carry, config, plan):

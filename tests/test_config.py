@@ -32,6 +32,7 @@ def test_frozen():
         ("seeds", 2.5, "of type int"),
         ("lr", float("nan"), "finite"),
         ("batch_size", 64, "<= buffer_size"),
+        ("length_buckets", 0, ">= 1"),
         ("execute", "joint", "'decentralised' (each agent's own action) or 'transformed'"),
     ],
 )
@@ -42,6 +43,14 @@ def test_bad_values_name_the_field(field, value, phrase):
     with pytest.raises(ConfigError, match=field) as err:
         Config(**kwargs)
     assert phrase in str(err.value)
+
+
+def test_more_length_buckets_than_episode_steps_is_an_error():
+    from ignt_jax.loop import make_train
+
+    with pytest.raises(ConfigError, match="length_buckets") as err:
+        make_train(Config(algo="vdn", env="games:matrix", length_buckets=2))
+    assert "episode limit" in str(err.value)
 
 
 def test_unknown_field_lists_valid_ones():

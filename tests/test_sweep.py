@@ -11,14 +11,15 @@ SCRIPT = r"""
 import jax, numpy as np
 assert len(jax.devices()) == 2, jax.devices()
 from ignt_jax.config import Config
-from ignt_jax.loop import make_train, seed_keys
+from ignt_jax.loop import make_train, seed_keys, vmap_seeds
 from ignt_jax.sweep import seed_sharding, shard_seeds
 config = Config(algo="vdn", env="mpe:simple_spread", env_params={"N": 2}, seeds=2, n_envs=2,
-                batch_size=4, buffer_size=16, eval_interval=100, eval_episodes=2, hidden_dim=16)
+                batch_size=4, buffer_size=16, eval_interval=100, eval_episodes=2, hidden_dim=16,
+                length_buckets=2)  # the seeds share a batch length: a max across devices
 init, step, plan = make_train(config)
 def run(sharding):
-    carry = shard_seeds(jax.jit(jax.vmap(init))(seed_keys(config)), sharding)
-    fn = jax.jit(jax.vmap(step))
+    carry = shard_seeds(jax.jit(vmap_seeds(init))(seed_keys(config)), sharding)
+    fn = jax.jit(vmap_seeds(step))
     for _ in range(2):
         carry, metrics = fn(carry)
     return carry, jax.device_get(metrics)

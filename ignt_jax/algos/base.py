@@ -29,6 +29,9 @@ class LearnerState:
 #     key, t_env, explore) -> (actions [B, N] or [B, N, d], hidden)
 ActFn = Callable[..., tuple[Array, Array]]
 
+# update(learner, episodes [B, T(+1), ...], key, t_env) -> (learner, metrics): one gradient step
+UpdateFn = Callable[..., tuple[LearnerState, dict[str, Array]]]
+
 # execute(params, state [B, S], actions [B, N, d]) -> the joint action the env executes, of
 # the same shape (centralised: it may mix the agents' actions)
 ExecuteFn = Callable[[Any, Array, Array], Array]
@@ -54,6 +57,6 @@ class Algorithm:
     init: Callable[[Array], LearnerState]
     init_hidden: Callable[[int], Array]
     act: ActFn
-    update: Callable[..., tuple[LearnerState, dict[str, Array]]]
+    update: UpdateFn
     target_update_interval: int
     transformed_execution: ExecuteFn | None = None
