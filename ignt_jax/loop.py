@@ -246,7 +246,9 @@ def length_bucketed(update: UpdateFn, lengths: tuple[int, ...]) -> UpdateFn:
 
     def bucketed(learner: LearnerState, batch, key: Array, t_env: Array):
         longest = max_over_seeds(jnp.max(batch.length))
-        index = jnp.searchsorted(jnp.asarray(lengths), longest)  # first length >= longest
+        # The first length >= longest, from scalar comparisons only: an array of the lengths
+        # would be batched by the surrounding vmap and turn the switch into a select.
+        index = sum((longest > length).astype(jnp.int32) for length in lengths[:-1])
         branches = [cut_update(length) for length in lengths]
         return jax.lax.switch(index, branches, learner, batch, key, t_env)
 

@@ -83,3 +83,21 @@ def test_length_buckets_pick_the_shortest_length_holding_the_longest_episode():
     # seed pick its own (and computes every branch).
     np.testing.assert_array_equal(run(vmap_seeds)(seed_batches)["length"], [6, 6])
     np.testing.assert_array_equal(run(jax.vmap)(seed_batches)["length"], [4, 6])
+
+
+def test_a_vmap_seeds_sweep_branches_on_the_shared_length():
+    """Under ``vmap_seeds`` the training step keeps the length choice a conditional (only the
+    chosen length is computed); a batched choice would become a select of every branch."""
+    from ignt_jax.loop import make_train, seed_keys
+
+    def conditionals(length_buckets):
+        config = Config(
+            algo="vdn", env="inline", seeds=2, n_envs=2, batch_size=2, buffer_size=4,
+            eval_interval=12, eval_episodes=1, length_buckets=length_buckets, **SMALL,
+        )  # fmt: skip
+        init, step, _ = make_train(config, CountdownEnv(max_steps=6, terminate_at=3))
+        carry = jax.eval_shape(vmap_seeds(init), seed_keys(config))
+        return str(jax.make_jaxpr(vmap_seeds(step))(carry)).count("branches=(")
+
+    assert conditionals(1) == 0  # the replay-ready cond is batched: a select
+    assert conditionals(3) == 1
