@@ -2,7 +2,8 @@
 
 Within a process the seed axis of the carry is vmapped and, when there are several devices,
 sharded over them with ``jax.sharding`` (one mesh axis, ``seed``): XLA then runs each device's
-seeds on that device with no communication, since nothing is averaged across seeds.
+seeds on that device with no communication, since nothing is averaged across seeds (except,
+with ``length_buckets > 1``, one integer per update: the longest episode over the seeds).
 
 Across hosts, each process runs its own contiguous block of seeds (``process_seeds``) after
 ``jax.distributed.initialize``; the blocks are independent, so hosts write their own rows.
