@@ -1,8 +1,11 @@
 """Roll out a batch of envs for one whole episode each, recording fixed-length episodes.
 
-Each env runs for its episode limit ``T``; once an episode is done the env is frozen (its state
-and observation stay as they were) and the remaining steps are padding (``mask`` False). This is
-PyMARL's episode runner, vectorised, with ``terminated`` and ``truncated`` kept apart.
+Each env runs until its episode ends or reaches the limit ``T``; once an episode is done the env
+is frozen (its state and observation stay as they were) and the remaining steps are padding
+(``mask`` False, actions, last-action inputs and rewards zero, as in PyMARL's batches). The
+batch stops stepping once every episode in it is done (SMAC episodes often end far before the
+limit), and its records are padded out to ``T``. This is PyMARL's episode runner, vectorised,
+with ``terminated`` and ``truncated`` kept apart.
 """
 
 from __future__ import annotations
@@ -96,14 +99,15 @@ def run_episodes_with_states(
         frozen = lambda new, old: jnp.where(  # noqa: E731
             active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old
         )
+        frozen_pad = lambda x: frozen(x, jnp.zeros_like(x))  # noqa: E731  0 after the end
         next_state = jax.tree.map(frozen, next_state, env_state)
         next_obs = frozen(next_obs, obs)
         record = {
             "obs": obs,
             "state": state,
             "avail": avail,
-            "actions": actions,
-            "action_inputs": action_inputs.astype(jnp.float32),
+            "actions": frozen_pad(actions),
+            "action_inputs": frozen_pad(action_inputs.astype(jnp.float32)),
             "reward": jnp.where(active, reward, 0.0),
             "terminated": info["terminated"] & active,
             "mask": active,
@@ -113,7 +117,18 @@ def run_episodes_with_states(
         carry = (next_state, next_obs, hidden, action_inputs.astype(jnp.float32), active & ~done)
         return carry, record
 
-    carry, steps = jax.lax.scan(one_step, carry, jax.random.split(key_steps, env.max_steps))
+    def padding(carry):
+        """What the steps after every episode's end record: the frozen env, nothing else."""
+        env_state, obs = carry[0], carry[1]
+        return {
+            "obs": obs,
+            "state": global_state(env_state),
+            "avail": avail_fn(env_state),
+            "env_state": env_state,
+        }
+
+    keys = jax.random.split(key_steps, env.max_steps)
+    steps, carry = steps_until_done(one_step, padding, carry, keys)
     final_state, final_obs = carry[0], carry[1]
     swap = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731  [T, B, ...] -> [B, T, ...]
     append = lambda seq, last: jnp.concatenate([swap(seq), last[:, None]], axis=1)  # noqa: E731
@@ -130,3 +145,35 @@ def run_episodes_with_states(
     )
     states = jax.tree.map(append, steps["env_state"], final_state)
     return episode, states
+
+
+def steps_until_done(one_step, padding, carry, keys: Array) -> tuple[dict, tuple]:
+    """``lax.scan(one_step, carry, keys)`` that stops once no env is active (``carry[-1]``,
+    ``[B]`` bool): ``-> (records [T, ...], final carry)``. The records of the steps it did not
+    take are ``padding(final carry)`` for the keys that function returns (the frozen env) and
+    zeros for the others, which is what a padded step holds. Under a vmap over seeds it runs
+    until every seed's episodes are done."""
+    n_steps = keys.shape[0]
+    shapes = jax.eval_shape(lambda c: one_step(c, keys[0])[1], carry)
+    empty = jax.tree.map(lambda s: jnp.zeros((n_steps, *s.shape), s.dtype), shapes)
+
+    def active(loop):
+        t, carry, _ = loop
+        return (t < n_steps) & jnp.any(carry[-1])
+
+    def step(loop):
+        t, carry, records = loop
+        carry, record = one_step(carry, keys[t])
+        records = jax.tree.map(lambda seq, x: seq.at[t].set(x), records, record)
+        return t + 1, carry, records
+
+    taken, carry, records = jax.lax.while_loop(active, step, (jnp.int32(0), carry, empty))
+    after = jnp.arange(n_steps) >= taken  # the steps not taken
+    fill = padding(carry)
+
+    def pad(seq, last):
+        return jnp.where(after.reshape((n_steps,) + (1,) * last.ndim), last[None], seq)
+
+    for name, last in fill.items():
+        records[name] = jax.tree.map(pad, records[name], last)
+    return records, carry

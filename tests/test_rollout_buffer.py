@@ -47,9 +47,38 @@ def test_truncated_episode_runs_to_the_limit_without_termination():
     np.testing.assert_array_equal(ep.obs[:, 5, :, 0], 5.0)  # the true final observation
 
 
-def test_last_action_inputs_are_one_hot_of_actions():
-    ep = rollout(CountdownEnv())
-    np.testing.assert_array_equal(ep.action_inputs, jax.nn.one_hot(ep.actions, 3))
+def test_last_action_inputs_are_one_hot_of_actions_and_padding_is_zero():
+    ep = rollout(CountdownEnv(max_steps=6, terminate_at=3))
+    real = ep.mask[..., None, None]
+    np.testing.assert_array_equal(ep.action_inputs, jax.nn.one_hot(ep.actions, 3) * real)
+    np.testing.assert_array_equal(ep.actions[:, 3:], 0)  # PyMARL's padding: zeros
+
+
+class CountingCountdown(CountdownEnv):
+    """Reports the time of every state it is stepped from."""
+
+    def __init__(self, seen: list, **kwargs):
+        super().__init__(**kwargs)
+        self.seen = seen
+
+    def step_env(self, key, state, actions):
+        jax.debug.callback(lambda t: self.seen.extend(np.ravel(t).tolist()), state.time)
+        return super().step_env(key, state, actions)
+
+
+def test_rollout_stops_stepping_once_every_episode_is_done():
+    seen = []
+    env = CountingCountdown(seen, max_steps=50, terminate_at=3)
+    ep = jax.jit(lambda key: run_episodes(env, random_act, init_hidden, None, key, 3, 0, True))(
+        jax.random.PRNGKey(0)
+    )
+    assert ep.obs.shape[1] == 51  # the records still cover the episode limit
+    # A 50-step scan would also step the frozen envs (from time 3, 47 more times).
+    assert sorted(set(seen)) == [0, 1, 2]
+    np.testing.assert_array_equal(
+        ep.obs[:, 4:], np.broadcast_to(ep.obs[:, 3:4], ep.obs[:, 4:].shape)
+    )
+    np.testing.assert_array_equal(ep.mask.sum(axis=1), [3, 3, 3])
 
 
 def test_buffer_ring_insert_and_sample():
