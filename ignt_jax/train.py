@@ -92,9 +92,12 @@ def run(
         found = latest_checkpoint(ckpt_dir)
         if found is None:
             raise FileNotFoundError(f"--resume {out}: no checkpoint under {ckpt_dir}")
-        saved = load_metadata(found[1])["config"]
-        if saved != json.loads(json.dumps(config.to_dict())):
-            raise ConfigError(f"--resume {out}: the config differs from the checkpointed run's")
+        differ = config_differences(load_metadata(found[1])["config"], config)
+        if differ:
+            raise ConfigError(
+                f"--resume {out}: the config differs from the checkpointed run's in "
+                + "; ".join(differ)
+            )
         carry = shard_seeds(restore_checkpoint(found[1], carry), sharding)
         start_chunk = found[0]
         writer.truncate_after(start_chunk)
@@ -119,6 +122,20 @@ def run(
         first_seed = jax.tree.map(lambda x: x[0], final.learner.params)
         write_episode_gif(config, env, first_seed, out / "episode.gif", seed=config.seed)
     return out
+
+
+def config_differences(saved: dict[str, Any], config: Config) -> list[str]:
+    """``field: saved -> now`` for every field where a checkpointed run's config (its JSON
+    dict) and ``config`` differ. A field the saved config lacks was added to ``Config`` after
+    that run was written, so the run used what its default does now."""
+    defaults = json.loads(json.dumps(Config().to_dict()))
+    saved = {k: v for k, v in defaults.items() if k not in saved} | saved
+    now = json.loads(json.dumps(config.to_dict()))
+    return [
+        f"{k}: {saved.get(k, '(absent)')!r} -> {now.get(k, '(absent)')!r}"
+        for k in sorted(set(saved) | set(now))
+        if saved.get(k, "(absent)") != now.get(k, "(absent)")
+    ]
 
 
 def check_finite(metrics: dict[str, np.ndarray], seeds: list[int]) -> None:

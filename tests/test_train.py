@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ignt_jax.config import Config
+from ignt_jax.config import Config, ConfigError
 from ignt_jax.loop import train_seeds
 from ignt_jax.train import TrainingDiverged, check_finite, run
 
@@ -70,6 +70,20 @@ def test_resume_reaches_the_same_final_metrics(tmp_path):
     assert len(a) == len(b) == 4  # 2 seeds x 2 evaluations, no duplicated rows
     for ra, rb in zip(a, b):
         assert ra == rb
+
+
+def test_resume_accepts_a_run_saved_before_a_config_field_existed(tmp_path):
+    config = Config(algo="vdn", **TINY)
+    out = tmp_path / "r"
+    run(config, out, quiet=True, stop_after=1)
+    (sidecar,) = (out / "checkpoints").glob("*.json")
+    saved = json.loads(sidecar.read_text())
+    del saved["metadata"]["config"]["length_buckets"]  # as written before the field existed
+    sidecar.write_text(json.dumps(saved))
+    run(config, out, resume=True, quiet=True)
+    assert len(read_rows(out)) == 2
+    with pytest.raises(ConfigError, match=r"gamma: 0\.99 -> 0\.9"):
+        run(config.replace(gamma=0.9), out, resume=True, quiet=True)
 
 
 def test_run_directory_contents(tmp_path):
