@@ -12,6 +12,9 @@ is its own and no compile cache is shared.
   turn, so that the drift of a shared machine's speed (seen here: 2x within minutes) hits
   them alike; the 8-vs-1 target is judged on its median ratio.
 * ``algos``: the same numbers for each algorithm with 1 seed.
+* ``length_buckets`` (``--length-buckets K``): QMIX with PyMARL's defaults on ``smac:8m``,
+  whose episodes mostly end well before the limit, with ``length_buckets`` 1 and K, chunks
+  interleaved, and each compiled in its own process for its compile time.
 * ``peer``: JaxMARL's QMIX (``baselines/QLearning/qmix_rnn.py +alg=ql_rnn_mpe``) on
   ``MPE_simple_spread_v3``, run as a child process of ``--jaxmarl-python``. It compiles and
   runs its whole training under one ``jit``, so it is timed at two budgets: the steady rate is
