@@ -40,13 +40,22 @@ class VDNMixer(nn.Module):
         return jnp.sum(qs, axis=-1)
 
 
+# PyTorch's default ``nn.Linear`` weight init, U(±1/sqrt(fan_in)), which PyMARL's QMIX mixer
+# trains from. Flax's default (LeCun normal) is sqrt(3) times wider per layer; through the two-
+# layer hypernetworks that started QMIX's mixing weights about 3x larger, and on cooperative
+# navigation its Q values then rose above zero (all rewards are negative) and its greedy return
+# fell from -35 to -70, where with this init Q stays negative and the return rises to about -22.
+TORCH_LINEAR_INIT = nn.initializers.variance_scaling(1.0 / 3.0, "fan_in", "uniform")
+
+
 class QMixer(nn.Module):
     """QMIX (PyMARL): a monotonic mixing network whose weights come from hypernetworks of ``s``.
 
     ``hidden = elu(qs · |W1(s)| + b1(s))``, ``Q_tot = hidden · |W_final(s)| + V(s)`` with
     ``W1, W_final``: ``Dense(hypernet_embed) → ReLU → Dense`` (``hypernet_layers=2``) or one
     ``Dense`` (``hypernet_layers=1``), ``b1``: one ``Dense``, ``V``: ``Dense(embed) → ReLU →
-    Dense(1)``. ``|·|`` makes ``∂Q_tot/∂Q_i ≥ 0`` (monotonicity, the IGM sufficient condition).
+    Dense(1)``, every kernel initialised as PyTorch's (PyMARL's) ``nn.Linear``. ``|·|`` makes
+    ``∂Q_tot/∂Q_i ≥ 0`` (monotonicity, the IGM sufficient condition).
     ``qs [..., N]``, ``state [..., S] -> [...]``.
     """
 
@@ -57,10 +66,14 @@ class QMixer(nn.Module):
 
     def _hypernet(self, state: Array, out: int, name: str) -> Array:
         if self.hypernet_layers == 1:
-            return nn.Dense(out, name=name)(state)
+            return nn.Dense(out, kernel_init=TORCH_LINEAR_INIT, name=name)(state)
         if self.hypernet_layers == 2:
-            h = nn.relu(nn.Dense(self.hypernet_embed, name=f"{name}_0")(state))
-            return nn.Dense(out, name=f"{name}_1")(h)
+            h = nn.relu(
+                nn.Dense(self.hypernet_embed, kernel_init=TORCH_LINEAR_INIT, name=f"{name}_0")(
+                    state
+                )
+            )
+            return nn.Dense(out, kernel_init=TORCH_LINEAR_INIT, name=f"{name}_1")(h)
         raise ValueError(f"QMixer: hypernet_layers must be 1 or 2, got {self.hypernet_layers}")
 
     @nn.compact
@@ -70,10 +83,12 @@ class QMixer(nn.Module):
             raise ValueError(f"QMixer expects qs [..., {n}], got {qs.shape}")
         state = jnp.broadcast_to(state, (*qs.shape[:-1], state.shape[-1]))
         w1 = jnp.abs(self._hypernet(state, n * e, "hyper_w_1")).reshape(*qs.shape[:-1], n, e)
-        b1 = nn.Dense(e, name="hyper_b_1")(state)
+        b1 = nn.Dense(e, kernel_init=TORCH_LINEAR_INIT, name="hyper_b_1")(state)
         hidden = nn.elu(jnp.einsum("...n,...ne->...e", qs, w1) + b1)
         w_final = jnp.abs(self._hypernet(state, e, "hyper_w_final"))
-        v = nn.Dense(1, name="V_1")(nn.relu(nn.Dense(e, name="V_0")(state)))[..., 0]
+        v = nn.Dense(1, kernel_init=TORCH_LINEAR_INIT, name="V_1")(
+            nn.relu(nn.Dense(e, kernel_init=TORCH_LINEAR_INIT, name="V_0")(state))
+        )[..., 0]
         return jnp.sum(hidden * w_final, axis=-1) + v
 
 
