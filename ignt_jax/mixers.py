@@ -15,6 +15,8 @@ References matched (layer sizes, activations, stop-gradients):
 
 from __future__ import annotations
 
+import functools
+
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -46,6 +48,7 @@ class VDNMixer(nn.Module):
 # navigation its Q values then rose above zero (all rewards are negative) and its greedy return
 # fell from -35 to -70, where with this init Q stays negative and the return rises to about -22.
 TORCH_LINEAR_INIT = nn.initializers.variance_scaling(1.0 / 3.0, "fan_in", "uniform")
+TorchDense = functools.partial(nn.Dense, kernel_init=TORCH_LINEAR_INIT)
 
 
 class QMixer(nn.Module):
@@ -66,14 +69,10 @@ class QMixer(nn.Module):
 
     def _hypernet(self, state: Array, out: int, name: str) -> Array:
         if self.hypernet_layers == 1:
-            return nn.Dense(out, kernel_init=TORCH_LINEAR_INIT, name=name)(state)
+            return TorchDense(out, name=name)(state)
         if self.hypernet_layers == 2:
-            h = nn.relu(
-                nn.Dense(self.hypernet_embed, kernel_init=TORCH_LINEAR_INIT, name=f"{name}_0")(
-                    state
-                )
-            )
-            return nn.Dense(out, kernel_init=TORCH_LINEAR_INIT, name=f"{name}_1")(h)
+            h = nn.relu(TorchDense(self.hypernet_embed, name=f"{name}_0")(state))
+            return TorchDense(out, name=f"{name}_1")(h)
         raise ValueError(f"QMixer: hypernet_layers must be 1 or 2, got {self.hypernet_layers}")
 
     @nn.compact
@@ -83,12 +82,10 @@ class QMixer(nn.Module):
             raise ValueError(f"QMixer expects qs [..., {n}], got {qs.shape}")
         state = jnp.broadcast_to(state, (*qs.shape[:-1], state.shape[-1]))
         w1 = jnp.abs(self._hypernet(state, n * e, "hyper_w_1")).reshape(*qs.shape[:-1], n, e)
-        b1 = nn.Dense(e, kernel_init=TORCH_LINEAR_INIT, name="hyper_b_1")(state)
+        b1 = TorchDense(e, name="hyper_b_1")(state)
         hidden = nn.elu(jnp.einsum("...n,...ne->...e", qs, w1) + b1)
         w_final = jnp.abs(self._hypernet(state, e, "hyper_w_final"))
-        v = nn.Dense(1, kernel_init=TORCH_LINEAR_INIT, name="V_1")(
-            nn.relu(nn.Dense(e, kernel_init=TORCH_LINEAR_INIT, name="V_0")(state))
-        )[..., 0]
+        v = TorchDense(1, name="V_1")(nn.relu(TorchDense(e, name="V_0")(state)))[..., 0]
         return jnp.sum(hidden * w_final, axis=-1) + v
 
 
