@@ -2,11 +2,15 @@
 
     python experiments/differential_game.py [--algos vdn_ignt,vdn_mac] [--seeds 4]
         [--execute transformed]
+    python experiments/differential_game.py --r2-only --algos vdn_ignt [--fit-seeds 2]
+        [--fit-steps 20000 --fit-lr 1e-3] [--transform-passes 3 --transform-order alternate
+        --transform-hidden 128]
 
 Prints JSON: per algorithm and seed, the final deterministic joint action (env units), its
 reward, and whether it lies in the global optimum's basin (the region where the narrow global
 bump is the larger of the two, so that gradient ascent on r climbs to (5, 5)) or the local one.
-Also the R² of each critic regressed onto the reward surface.
+Also the R² of each critic regressed onto the reward surface; ``--r2-only`` fits the critics
+alone (one R² per fit seed), with the fit's length and the transform's shape as options.
 """
 
 from __future__ import annotations
@@ -84,11 +88,14 @@ def final_joint_actions(algo: str, seeds: int, **overrides) -> list[dict]:
     return out
 
 
-def critic_r2(algo: str, seed: int = 0, **overrides) -> float:
-    """R² of the critic regressed on uniformly random joint actions, on fresh samples."""
+def critic_r2(
+    algo: str, seed: int = 0, fit_steps: int = 6000, fit_lr: float = 3e-3, **overrides
+) -> float:
+    """R² of the critic regressed on uniformly random joint actions (``fit_steps`` Adam steps
+    at ``fit_lr``), on fresh samples; ``overrides`` are config fields (e.g. the transform's)."""
     env = envs.make("games:differential")
     config = Config(algo=algo, env="games:differential", **overrides)
-    predict, _ = fit_joint_critic(config, env, jax.random.PRNGKey(seed), steps=6000)
+    predict, _ = fit_joint_critic(config, env, jax.random.PRNGKey(seed), steps=fit_steps, lr=fit_lr)
     u, actions = sample_joint_actions(env, jax.random.PRNGKey(1000 + seed), 4000)
     r = jax.vmap(env.reward_fn)(actions[..., 0])
     q = predict(u)
@@ -105,7 +112,26 @@ def main() -> None:
         choices=["decentralised", "transformed"],
         help="transformed: training rollouts execute F(u); each seed also reports F(mode)",
     )
+    parser.add_argument("--r2-only", action="store_true", help="only fit the critics (R²)")
+    parser.add_argument("--fit-seeds", type=int, default=2, help="with --r2-only: seeds 0..K-1")
+    parser.add_argument("--fit-steps", type=int, default=6000)
+    parser.add_argument("--fit-lr", type=float, default=3e-3)
+    parser.add_argument("--transform-passes", type=int, default=1)
+    parser.add_argument("--transform-order", default="forward")
+    parser.add_argument("--transform-hidden", type=int, default=64)
     args = parser.parse_args()
+    if args.r2_only:
+        fit = dict(
+            fit_steps=args.fit_steps,
+            fit_lr=args.fit_lr,
+            transform_passes=args.transform_passes,
+            transform_order=args.transform_order,
+            transform_hidden=args.transform_hidden,
+        )
+        for algo in args.algos.split(","):
+            r2 = [critic_r2(algo, seed, **fit) for seed in range(args.fit_seeds)]
+            print(json.dumps({algo: {"critic_r2": r2} | fit}), flush=True)
+        return
     out = {}
     for algo in args.algos.split(","):
         seeds = final_joint_actions(algo, args.seeds, execute=args.execute)
