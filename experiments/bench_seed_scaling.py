@@ -9,7 +9,7 @@ ratio (how many cores were busy). ``cpu_work_ratio`` is S seeds' CPU time over o
 batching pays where it is below S. ``wall_floor_ratio`` is the least S seeds' wall time could
 be against one seed's if batching added no work and every core were busy.
 
-    python experiments/bench_seed_scaling.py [--algo vdn_ignt] [--seeds 1 8] [--rounds 6]
+    python experiments/bench_seed_scaling.py [--algo vdn_ignt] [--env ENV] [--seeds 1 8] [--rounds 6]
     taskset -c 0 python experiments/bench_seed_scaling.py     # the same on one core
 """
 
@@ -31,10 +31,12 @@ from ignt_jax.config import Config
 from ignt_jax.loop import iteration, make_train, seed_keys, vmap_seeds
 
 
-def prepared_update(algo_name: str, seeds: int, fill_iterations: int = 5):
+def prepared_update(algo_name: str, seeds: int, env_name: str | None, fill_iterations: int = 5):
     """A jitted, vmapped update and its arguments: a batch from a replay filled by
-    ``fill_iterations`` training iterations."""
+    ``fill_iterations`` training iterations. ``env_name`` replaces the settings' env."""
     fields, _ = jaxmarl_settings(100_000, 200_000)
+    if env_name is not None:
+        fields["env"] = env_name
     config = Config(algo=algo_name, seeds=seeds, **fields)
     env = envs.make(config.env)
     init, _, _ = make_train(config, env)
@@ -55,13 +57,14 @@ def prepared_update(algo_name: str, seeds: int, fill_iterations: int = 5):
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", default="vdn_ignt")
+    parser.add_argument("--env", help="replaces the settings' env (mpe:cooperative_navigation)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 8])
     parser.add_argument("--rounds", type=int, default=6)
     parser.add_argument("--calls", type=int, default=5, help="updates per timed round")
     args = parser.parse_args(argv)
     if args.seeds[0] != 1:
         parser.error("--seeds must start with 1 (the reference)")
-    prepared = {s: prepared_update(args.algo, s) for s in args.seeds}
+    prepared = {s: prepared_update(args.algo, s, args.env) for s in args.seeds}
     rounds: dict[int, list[tuple[float, float]]] = {s: [] for s in args.seeds}
     for _ in range(args.rounds):
         for s, (update, update_args) in prepared.items():
@@ -88,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         row["wall_floor_ratio"] = s * one["cpu_ms"] / cores / one["wall_ms"]
     report = {
         "algo": args.algo,
+        "env": args.env or "mpe:cooperative_navigation",
         "cores_available": cores,
         "rounds": args.rounds,
         "loadavg": os.getloadavg(),

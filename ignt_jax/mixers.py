@@ -59,7 +59,7 @@ class QMixer(nn.Module):
     ``Dense`` (``hypernet_layers=1``), ``b1``: one ``Dense``, ``V``: ``Dense(embed) → ReLU →
     Dense(1)``, every kernel initialised as PyTorch's (PyMARL's) ``nn.Linear``. ``|·|`` makes
     ``∂Q_tot/∂Q_i ≥ 0`` (monotonicity, the IGM sufficient condition).
-    ``qs [..., N]``, ``state [..., S] -> [...]``.
+    ``qs [..., N]``, ``state [..., S]`` (its leading dims broadcast against ``qs``'s) ``-> [...]``.
     """
 
     n_agents: int
@@ -80,8 +80,10 @@ class QMixer(nn.Module):
         n, e = self.n_agents, self.embed_dim
         if qs.shape[-1] != n:
             raise ValueError(f"QMixer expects qs [..., {n}], got {qs.shape}")
-        state = jnp.broadcast_to(state, (*qs.shape[:-1], state.shape[-1]))
-        w1 = jnp.abs(self._hypernet(state, n * e, "hyper_w_1")).reshape(*qs.shape[:-1], n, e)
+        # The hypernetworks run on ``state`` as given and their outputs broadcast against
+        # ``qs``: a state shared by many joint actions (``[..., 1, 1, S]`` against the actor's
+        # alternatives ``qs [..., N, A, N]``) is put through them once, not once per action.
+        w1 = jnp.abs(self._hypernet(state, n * e, "hyper_w_1")).reshape(*state.shape[:-1], n, e)
         b1 = TorchDense(e, name="hyper_b_1")(state)
         hidden = nn.elu(jnp.einsum("...n,...ne->...e", qs, w1) + b1)
         w_final = jnp.abs(self._hypernet(state, e, "hyper_w_final"))
@@ -127,6 +129,7 @@ class QTranJoint(nn.Module):
                 f"[..., {self.n_agents}, A], got {agent_hidden.shape}, {actions.shape}"
             )
         lead = jnp.broadcast_shapes(state.shape[:-1], agent_hidden.shape[:-2], actions.shape[:-2])
+        own_state = state  # V(s) runs on it as given: once per state, not once per joint action
         state = jnp.broadcast_to(state, (*lead, state.shape[-1]))
         agent_hidden = jnp.broadcast_to(agent_hidden, (*lead, *agent_hidden.shape[-2:]))
         actions = jnp.broadcast_to(actions, (*lead, *actions.shape[-2:])).astype(state.dtype)
@@ -134,14 +137,14 @@ class QTranJoint(nn.Module):
         width = ha.shape[-1]
         code = _mlp(ha, (width, width), "action_encoding").sum(axis=-2)
         q_jt = _mlp(jnp.concatenate([state, code], -1), (self.hidden, self.hidden, 1), "Q")
-        v_in = state
+        v_in = own_state
         if self.v_input == "state_hidden":
             h = agent_hidden.shape[-1]
             v_in = jnp.concatenate(
                 [state, _mlp(agent_hidden, (h, h), "hidden_encoding").sum(-2)], -1
             )
         v = _mlp(v_in, (self.hidden, self.hidden, 1), "V")
-        return q_jt[..., 0], v[..., 0]
+        return q_jt[..., 0], jnp.broadcast_to(v[..., 0], lead)
 
 
 def qtran_losses(
@@ -210,11 +213,14 @@ class FOPMixer(nn.Module):
         """``λ(s, u) [..., N]``, non-negative (Σ over heads of |key|·σ·σ)."""
         n, h = self.n_agents, self.n_heads
         lead = jnp.broadcast_shapes(state.shape[:-1], actions.shape[:-2])
-        state = jnp.broadcast_to(state, (*lead, state.shape[-1]))
-        flat = jnp.broadcast_to(actions, (*lead, *actions.shape[-2:])).reshape(*lead, -1)
-        sa = jnp.concatenate([state, flat.astype(state.dtype)], axis=-1)
+        # The state-only heads run on ``state`` as given (once per state, however many joint
+        # actions share it); only the action selector needs the state beside every action.
         key = jnp.abs(self.keys(state))[..., :, None] + 1e-10  # [..., h, 1]
-        agents = nn.sigmoid(self.agents(state)).reshape(*lead, h, n)
+        agents = nn.sigmoid(self.agents(state)).reshape(*state.shape[:-1], h, n)
+        flat = jnp.broadcast_to(actions, (*lead, *actions.shape[-2:])).reshape(*lead, -1)
+        sa = jnp.concatenate(
+            [jnp.broadcast_to(state, (*lead, state.shape[-1])), flat.astype(state.dtype)], axis=-1
+        )
         action = nn.sigmoid(self.action_sel(sa)).reshape(*lead, h, n)
         return jnp.sum(key * agents * action, axis=-2)
 

@@ -96,3 +96,47 @@ def test_targets_and_actor_use_the_lower_critic(algo):
     np.testing.assert_allclose(
         m_shifted["q_taken"], m1["q_taken"] + env.num_agents * delta, rtol=1e-5, atol=1e-5
     )
+
+
+@pytest.mark.parametrize(
+    ("algo", "condition_on_state"),
+    [
+        ("qmix_ignt", False),
+        ("qtran_ignt", False),
+        ("fop_ignt", False),
+        ("qmix_ignt", True),
+    ],
+)
+def test_alternatives_are_the_joint_values_of_each_switched_action(algo, condition_on_state):
+    """``own_action_values`` shares the features and the state over a step's N x A alternatives
+    (broadcast, not copied); each entry must still be ``Q_jt`` at the joint action with agent
+    ``i`` switched to ``a`` (FOP's soft values held fixed), and ``own_q`` that agent's utility."""
+    import envs
+    from ignt_jax.algos.mac import init_critic, joint_value, own_action_values
+
+    env = envs.make("mpe:cooperative_navigation")
+    config = Config(algo=algo, transform_condition_on_state=condition_on_state, **SMALL)
+    nets = make_nets(config, env)
+    keys = jax.random.split(jax.random.PRNGKey(3), 6)
+    critic = init_critic(nets, keys[0], env.obs_dim, env.state_dim)
+    # Random parameters everywhere (IGNT's output layers start at zero, F = identity).
+    leaves, tree = jax.tree.flatten(critic)
+    noise = jax.random.split(keys[1], len(leaves))
+    critic = jax.tree.unflatten(
+        tree, [x + 0.5 * jax.random.normal(k, x.shape) for x, k in zip(leaves, noise)]
+    )
+    b, n, a = 4, env.num_agents, env.n_actions
+    features = jax.random.normal(keys[2], (b, n, config.hidden_dim))
+    u = jax.nn.one_hot(jax.random.randint(keys[3], (b, n), 0, a), a)
+    state = jax.random.normal(keys[4], (b, env.state_dim))
+    avail = jnp.ones((b, n, a), bool)
+    q_alt, own_q, vs = own_action_values(nets, critic, features, u, state, avail, 0.3)
+    assert q_alt.shape == own_q.shape == (b, n, a)
+    # Every switched joint action at once: [N(i), A(a), B, N, A].
+    switched = jnp.stack(
+        [jnp.stack([u.at[:, i].set(jax.nn.one_hot(c, a)) for c in range(a)]) for i in range(n)]
+    )
+    value = joint_value(nets, critic, features, switched, state, vs)  # leaves [N, A, B, ...]
+    own = jnp.stack([value.qs[i, :, :, i] for i in range(n)])  # [N, A, B]
+    np.testing.assert_allclose(q_alt, jnp.moveaxis(value.q_jt, 2, 0), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(own_q, jnp.moveaxis(own, 2, 0), rtol=1e-5, atol=1e-5)

@@ -193,24 +193,22 @@ def own_action_values(
     """
     n, a = u_onehot.shape[-2:]
     alt = replace_own_action(u_onehot)
-
-    def grow(x):
-        return jnp.broadcast_to(x[..., None, None, :, :], (*x.shape[:-2], n, a, *x.shape[-2:]))
-
-    feats_alt = grow(features)
-    state_alt = jnp.broadcast_to(
-        state[..., None, None, :], (*state.shape[:-1], n, a, state.shape[-1])
-    )
-    cond = state_alt if nets.condition_on_state else None
+    # The features and the state are shared by the N x A alternatives of a step: they enter
+    # with singleton alternative axes and broadcast, so that the utility's feature matmul and
+    # the mixers' state-only networks (QMIX's hypernetworks, V(s)) run once per step.
+    feats_shared = features[..., None, None, :, :]  # [..., 1, 1, N, H]
+    state_shared = state[..., None, None, :]  # [..., 1, 1, S]
+    cond = None
+    if nets.condition_on_state:
+        cond = jnp.broadcast_to(state_shared, (*state.shape[:-1], n, a, state.shape[-1]))
     u_tilde, _ = nets.transform.apply(critic["transform"], alt, cond)
-    # The features broadcast over the alternatives: the utility multiplies them once.
-    qs_alt = nets.utility.apply(
-        critic["utility"], features[..., None, None, :, :], u_tilde
-    )  # [..., N, A, N]
+    qs_alt = nets.utility.apply(critic["utility"], feats_shared, u_tilde)  # [..., N, A, N]
     own_q = jnp.einsum("...iaj,ij->...ia", qs_alt, jnp.eye(n, dtype=qs_alt.dtype))
     vs = soft_value(own_q, alpha, avail)
     vs_alt = jnp.broadcast_to(vs[..., None, None, :], qs_alt.shape)
-    q_jt_alt, _ = nets.mixer.apply(critic["mixer"], qs_alt, state_alt, feats_alt, u_tilde, vs_alt)
+    q_jt_alt, _ = nets.mixer.apply(
+        critic["mixer"], qs_alt, state_shared, feats_shared, u_tilde, vs_alt
+    )
     return q_jt_alt, own_q, vs
 
 
