@@ -114,20 +114,16 @@ def main() -> None:
     )
     parser.add_argument("--r2-only", action="store_true", help="only fit the critics (R²)")
     parser.add_argument("--fit-seeds", type=int, default=2, help="with --r2-only: seeds 0..K-1")
-    parser.add_argument("--fit-steps", type=int, default=6000)
-    parser.add_argument("--fit-lr", type=float, default=3e-3)
-    parser.add_argument("--transform-passes", type=int, default=1)
-    parser.add_argument("--transform-order", default="forward")
-    parser.add_argument("--transform-hidden", type=int, default=64)
+    # With --r2-only; unset ones keep critic_r2's and Config's defaults.
+    parser.add_argument("--fit-steps", type=int)
+    parser.add_argument("--fit-lr", type=float)
+    parser.add_argument("--transform-passes", type=int)
+    parser.add_argument("--transform-order")
+    parser.add_argument("--transform-hidden", type=int)
     args = parser.parse_args()
     if args.r2_only:
-        fit = dict(
-            fit_steps=args.fit_steps,
-            fit_lr=args.fit_lr,
-            transform_passes=args.transform_passes,
-            transform_order=args.transform_order,
-            transform_hidden=args.transform_hidden,
-        )
+        options = ("fit_steps", "fit_lr", "transform_passes", "transform_order", "transform_hidden")
+        fit = {k: getattr(args, k) for k in options if getattr(args, k) is not None}
         for algo in args.algos.split(","):
             r2 = [critic_r2(algo, seed, **fit) for seed in range(args.fit_seeds)]
             print(json.dumps({algo: {"critic_r2": r2} | fit}), flush=True)
