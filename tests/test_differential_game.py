@@ -16,8 +16,9 @@ def test_factorised_critics_with_ignt_beat_the_additive_one(algo):
     """With d = 1 each IGNT bijection is a pure shift (scale exp(0) = 1), so a VDN- or
     QMIX-structured critic is a (monotone) sum of utilities of a volume-preserving shear.
     Measured R² (seeds 0 and 1, one pass): vdn_ignt 0.84 and 0.91 (20k-step fits with 1-4
-    passes: 0.82-0.93), qmix_ignt 0.92 and 0.99 (0.91-0.96 before QMIX's mixer took PyTorch's init); it
-    moves with float rounding and seeds; the additive critic (vdn_mac, identity transform) gets 0.42-0.46."""
+    passes: 0.82-0.93), qmix_ignt 0.92 and 0.99 (0.91-0.96 before QMIX's mixer took PyTorch's
+    init); it moves with float rounding and seeds; the additive critic (vdn_mac, identity
+    transform) gets 0.42-0.46."""
     r2 = critic_r2(algo)
     assert r2 >= 0.8
     assert r2 > critic_r2("vdn_mac") + 0.3
