@@ -32,8 +32,9 @@ from ignt_jax.loop import iteration, make_train, seed_keys, vmap_seeds
 
 
 def prepared_update(algo_name: str, seeds: int, env_name: str | None, fill_iterations: int = 5):
-    """A jitted, vmapped update and its arguments: a batch from a replay filled by
-    ``fill_iterations`` training iterations. ``env_name`` replaces the settings' env."""
+    """A jitted, vmapped update, its arguments (a batch from a replay filled by
+    ``fill_iterations`` training iterations) and the env it runs on. ``env_name`` replaces the
+    settings' env."""
     fields, _ = jaxmarl_settings(100_000, 200_000)
     if env_name is not None:
         fields["env"] = env_name
@@ -51,13 +52,13 @@ def prepared_update(algo_name: str, seeds: int, env_name: str | None, fill_itera
     update = jax.jit(vmap_seeds(algo.update))
     args = (carry.learner, batch, keys[seeds:], carry.t_env)
     jax.block_until_ready(update(*args))
-    return update, args
+    return update, args, config.env
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", default="vdn_ignt")
-    parser.add_argument("--env", help="replaces the settings' env (mpe:cooperative_navigation)")
+    parser.add_argument("--env", help="replaces the settings' env (cooperative navigation)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 8])
     parser.add_argument("--rounds", type=int, default=6)
     parser.add_argument("--calls", type=int, default=5, help="updates per timed round")
@@ -67,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     prepared = {s: prepared_update(args.algo, s, args.env) for s in args.seeds}
     rounds: dict[int, list[tuple[float, float]]] = {s: [] for s in args.seeds}
     for _ in range(args.rounds):
-        for s, (update, update_args) in prepared.items():
+        for s, (update, update_args, _) in prepared.items():
             wall, cpu = time.perf_counter(), time.process_time()
             for _ in range(args.calls):
                 out = update(*update_args)
@@ -91,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         row["wall_floor_ratio"] = s * one["cpu_ms"] / cores / one["wall_ms"]
     report = {
         "algo": args.algo,
-        "env": args.env or "mpe:cooperative_navigation",
+        "env": prepared[1][2],
         "cores_available": cores,
         "rounds": args.rounds,
         "loadavg": os.getloadavg(),
