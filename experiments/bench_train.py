@@ -52,6 +52,7 @@ DEFAULT_JAXMARL_PYTHON = "/work/bench-venv/bin/python"
 JAXMARL_SCRIPT = "baselines/QLearning/qmix_rnn.py"
 JAXMARL_EPISODE_STEPS = 26  # NUM_STEPS in ql_rnn_mpe: every step is a real env step (auto-reset)
 JAXMARL_ENVS = 8
+JAXMARL_LEARNING_STARTS = 10_000  # env steps before its first update
 
 
 # ----- settings ---------------------------------------------------------------------------
@@ -78,6 +79,7 @@ def jaxmarl_settings(total_steps: int, budget: int) -> tuple[dict[str, Any], dic
         "epsilon_start": 1.0,
         "epsilon_finish": 0.05,
         "epsilon_anneal_steps": int(0.1 * budget),
+        "learning_starts": JAXMARL_LEARNING_STARTS,
         "eval_interval": max(1, budget // 20),
         "eval_episodes": 512,
     }
@@ -99,7 +101,7 @@ def jaxmarl_settings(total_steps: int, budget: int) -> tuple[dict[str, Any], dic
         "GAMMA=0.9": "gamma=0.9",
         "TARGET_UPDATE_INTERVAL=200 (updates), TAU=1": "target_update_interval=1600 episodes (200 iterations x 8), hard copy",
         "EPS_START=1.0, EPS_FINISH=0.05, EPS_DECAY=0.1": f"epsilon 1.0 -> 0.05 over epsilon_anneal_steps={int(0.1 * budget)} (10% of the budget)",
-        "LEARNING_STARTS=10000": "not mapped (we learn once the buffer holds a batch, 32 episodes)",
+        "LEARNING_STARTS=10000": f"learning_starts={JAXMARL_LEARNING_STARTS} (no update before; at budget 2e5 that is the first chunk, which the steady rate leaves out)",
         "TEST_INTERVAL=0.05, TEST_NUM_ENVS=512, TEST_NUM_STEPS=30": f"eval_interval={max(1, budget // 20)} env steps (one chunk = 5% of the budget), eval_episodes=512 (25 steps each)",
         "TOTAL_TIMESTEPS": f"{budget} (the larger peer budget); ours run total_steps={total_steps} per measurement (the rate is steady-state, after compile)",
     }
@@ -499,7 +501,10 @@ def main(argv: list[str] | None = None) -> int:
     fields, mapping = jaxmarl_settings(steps, peer_budgets[-1])
     if args.quick:
         fields["eval_episodes"] = 32
-        mapping["quick"] = "eval_episodes=32, small budgets: a smoke check, not a measurement"
+        fields["learning_starts"] = 0  # so that the short runs update at all
+        mapping["quick"] = (
+            "eval_episodes=32, learning_starts=0, small budgets: a smoke check, not a measurement"
+        )
     fields["seed"] = args.seed
 
     import jax

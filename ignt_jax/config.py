@@ -48,6 +48,10 @@ class Config:
     buffer_size: int = 5000  # episodes
     batch_size: int = 32  # episodes per update
     updates_per_iteration: int = 1
+    # Env steps (of one seed) before the first update, JaxMARL's LEARNING_STARTS: updates start
+    # once more than this many steps are collected and the buffer holds a batch. 0 (the
+    # default): as PyMARL, as soon as the buffer holds a batch.
+    learning_starts: int = 0
     # Updates run on the sampled batch cut to the shortest of this many evenly spaced lengths
     # (up to the episode limit) that holds its longest episode, as PyMARL cuts each batch to
     # its longest episode (max_t_filled); the losses are unchanged (padding is masked). 1: every
@@ -201,6 +205,7 @@ def _validate(c: Config) -> None:
     _check(0.0 < c.rms_alpha < 1.0, "rms_alpha", c.rms_alpha, "in (0, 1)")
     for name in ("epsilon_start", "epsilon_finish"):
         _check(0.0 <= getattr(c, name) <= 1.0, name, getattr(c, name), "in [0, 1]")
+    _check(c.learning_starts >= 0, "learning_starts", c.learning_starts, "an integer >= 0")
     _check(c.epsilon_anneal_steps >= 0, "epsilon_anneal_steps", c.epsilon_anneal_steps, ">= 0")
     _check(c.alpha_anneal_steps >= 0, "alpha_anneal_steps", c.alpha_anneal_steps, ">= 0")
     _check(

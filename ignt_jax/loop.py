@@ -275,7 +275,7 @@ def iteration(
     buffer = buffer_add(carry.buffer, episodes)
     t_env = carry.t_env + jnp.sum(episodes.mask).astype(jnp.int32)
     n_episodes = carry.episodes + config.n_envs
-    ready = buffer.size >= config.batch_size
+    ready = (buffer.size >= config.batch_size) & (t_env > config.learning_starts)
 
     def one_update(state, key):
         learner, updates, nan_update = state

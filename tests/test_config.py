@@ -33,6 +33,7 @@ def test_frozen():
         ("lr", float("nan"), "finite"),
         ("batch_size", 64, "<= buffer_size"),
         ("length_buckets", 0, ">= 1"),
+        ("learning_starts", -1, ">= 0"),
         ("execute", "joint", "'decentralised' (each agent's own action) or 'transformed'"),
     ],
 )

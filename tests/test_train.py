@@ -147,6 +147,21 @@ def test_budget_counts_real_env_steps_when_episodes_end_early():
     assert steps[-1] >= config.total_steps > steps[-2]
 
 
+def test_learning_starts_holds_the_updates_back_until_more_steps_are_collected():
+    from tests.inline_envs import CountdownEnv
+
+    def updates_per_chunk(**overrides):
+        config = Config(algo="vdn", env="inline", **(SHORT_EPISODES | overrides))
+        _, history = train_seeds(config, CountdownEnv(max_steps=6, terminate_at=3))
+        return [int(m["updates"][0]) for m in history]
+
+    # 6 env steps per chunk (2 episodes of 3 steps, one iteration); the buffer holds a batch
+    # after the first. With learning_starts=20 the first update follows the rollout that takes
+    # the count past 20 (to 24), as JaxMARL's LEARNING_STARTS.
+    assert updates_per_chunk() == [1, 2, 3, 4, 5, 6, 7]
+    assert updates_per_chunk(learning_starts=20) == [0, 0, 0, 1, 2, 3, 4]
+
+
 def test_cli_run_trains_to_the_real_step_budget(tmp_path):
     import envs
     from tests.inline_envs import CountdownEnv
