@@ -21,6 +21,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from ignt_jax.networks import ConcatDense
+
 Array = jax.Array
 
 
@@ -129,19 +131,27 @@ class QTranJoint(nn.Module):
                 f"[..., {self.n_agents}, A], got {agent_hidden.shape}, {actions.shape}"
             )
         lead = jnp.broadcast_shapes(state.shape[:-1], agent_hidden.shape[:-2], actions.shape[:-2])
-        own_state = state  # V(s) runs on it as given: once per state, not once per joint action
-        state = jnp.broadcast_to(state, (*lead, state.shape[-1]))
-        agent_hidden = jnp.broadcast_to(agent_hidden, (*lead, *agent_hidden.shape[-2:]))
-        actions = jnp.broadcast_to(actions, (*lead, *actions.shape[-2:])).astype(state.dtype)
-        ha = jnp.concatenate([agent_hidden, actions], axis=-1)
-        width = ha.shape[-1]
-        code = _mlp(ha, (width, width), "action_encoding").sum(axis=-2)
-        q_jt = _mlp(jnp.concatenate([state, code], -1), (self.hidden, self.hidden, 1), "Q")
-        v_in = own_state
+        actions = jnp.asarray(actions, state.dtype)
+        # The first layers of the encoding and of Q_jt take their concatenated inputs as split
+        # matmuls (ConcatDense, the same parameters as one Dense): hidden states and states
+        # shared by many joint actions (the actor's alternatives) are multiplied once, not once
+        # per joint action.
+        width = agent_hidden.shape[-1] + actions.shape[-1]
+        code = nn.relu(ConcatDense(width, name="action_encoding_0")(agent_hidden, actions))
+        code = nn.Dense(width, name="action_encoding_1")(code).sum(axis=-2)
+        q_jt = nn.relu(ConcatDense(self.hidden, name="Q_0")(state, code))
+        q_jt = nn.Dense(1, name="Q_2")(nn.relu(nn.Dense(self.hidden, name="Q_1")(q_jt)))
+        v_in = state  # V(s) runs on the state as given: once per state, not once per joint action
         if self.v_input == "state_hidden":
             h = agent_hidden.shape[-1]
+            step = jnp.broadcast_shapes(state.shape[:-1], agent_hidden.shape[:-2])
+            hidden_code = _mlp(agent_hidden, (h, h), "hidden_encoding").sum(-2)
             v_in = jnp.concatenate(
-                [state, _mlp(agent_hidden, (h, h), "hidden_encoding").sum(-2)], -1
+                [
+                    jnp.broadcast_to(state, (*step, state.shape[-1])),
+                    jnp.broadcast_to(hidden_code, (*step, h)),
+                ],
+                -1,
             )
         v = _mlp(v_in, (self.hidden, self.hidden, 1), "V")
         return q_jt[..., 0], jnp.broadcast_to(v[..., 0], lead)
@@ -205,7 +215,7 @@ class FOPMixer(nn.Module):
         n, h = self.n_agents, self.n_heads
         self.keys = nn.Dense(h)
         self.agents = nn.Dense(h * n)
-        self.action_sel = nn.Dense(h * n)
+        self.action_sel = ConcatDense(h * n)  # Dense(s ‖ u), s multiplied once per state
         self.v_0 = nn.Dense(self.embed_dim)
         self.v_1 = nn.Dense(1)
 
@@ -213,15 +223,12 @@ class FOPMixer(nn.Module):
         """``λ(s, u) [..., N]``, non-negative (Σ over heads of |key|·σ·σ)."""
         n, h = self.n_agents, self.n_heads
         lead = jnp.broadcast_shapes(state.shape[:-1], actions.shape[:-2])
-        # The state-only heads run on ``state`` as given (once per state, however many joint
-        # actions share it); only the action selector needs the state beside every action.
+        # Every head runs on ``state`` as given (once per state, however many joint actions
+        # share it); the action selector adds its action part per joint action.
         key = jnp.abs(self.keys(state))[..., :, None] + 1e-10  # [..., h, 1]
         agents = nn.sigmoid(self.agents(state)).reshape(*state.shape[:-1], h, n)
-        flat = jnp.broadcast_to(actions, (*lead, *actions.shape[-2:])).reshape(*lead, -1)
-        sa = jnp.concatenate(
-            [jnp.broadcast_to(state, (*lead, state.shape[-1])), flat.astype(state.dtype)], axis=-1
-        )
-        action = nn.sigmoid(self.action_sel(sa)).reshape(*lead, h, n)
+        flat = actions.reshape(*actions.shape[:-2], -1).astype(state.dtype)
+        action = nn.sigmoid(self.action_sel(state, flat)).reshape(*lead, h, n)
         return jnp.sum(key * agents * action, axis=-2)
 
     def state_value(self, state: Array) -> Array:

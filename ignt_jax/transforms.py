@@ -65,17 +65,19 @@ def others_index(n_agents: int) -> np.ndarray:
     ).reshape(n_agents, n_agents - 1)
 
 
-def _mlp_pair(w: dict[str, Array], x: Array) -> tuple[Array, Array]:
+def _mlp_pair(w: dict[str, Array], x: Array, extra: Array | None = None) -> tuple[Array, Array]:
     """``g(x), h(x)`` for one bijection: ``x [..., in] -> ([..., d], [..., d])``.
 
     The two first layers share their input, so they run as one ``[in, 2·hidden]`` matmul;
     the later layers are two plain matmuls (batched einsums over the g/h axis are about 2x
-    slower on CPU).
+    slower on CPU). ``extra [..., 2·hidden]`` (broadcasting against ``x``'s leading dims) is
+    added to the first layer's pre-activation: the conditioning's part of it, computed apart.
     """
     hidden = w["w1"].shape[-1]
     w1 = jnp.concatenate([w["w1"][0], w["w1"][1]], axis=-1)
     b1 = jnp.concatenate([w["b1"][0], w["b1"][1]], axis=-1)
-    z = jnp.tanh(x @ w1 + b1)
+    pre = x @ w1 + b1
+    z = jnp.tanh(pre if extra is None else pre + extra)
     outs = []
     for k, zk in enumerate((z[..., :hidden], z[..., hidden:])):
         zk = jnp.tanh(zk @ w["w2"][k] + w["b2"][k])
@@ -83,17 +85,30 @@ def _mlp_pair(w: dict[str, Array], x: Array) -> tuple[Array, Array]:
     return outs[0], outs[1]
 
 
-def _context(u: Array, others: Array, cond: Array | None) -> Array:
-    """``c_i``: the other slots of ``u [..., N, d]`` flattened, then ``cond``: ``[..., in]``."""
+def _context(u: Array, others: Array) -> Array:
+    """``c_i`` without the conditioning: the other slots of ``u [..., N, d]`` flattened."""
     c = jnp.take(u, others, axis=-2)
-    c = c.reshape(*u.shape[:-2], c.shape[-2] * c.shape[-1])
-    return c if cond is None else jnp.concatenate([c, cond], axis=-1)
+    return c.reshape(*u.shape[:-2], c.shape[-2] * c.shape[-1])
 
 
-def _scale_shift(w: dict[str, Array], c: Array) -> tuple[Array, Array]:
+def _scale_shift(
+    w: dict[str, Array], c: Array, cond_part: Array | None = None
+) -> tuple[Array, Array]:
     """Eq. 8: ``s = g(c) - mean(g(c))`` (so ``Σ s = 0``, det 1) and ``t = h(c)``."""
-    g, t = _mlp_pair(w, c)
+    g, t = _mlp_pair(w, c, cond_part)
     return g - jnp.mean(g, axis=-1, keepdims=True), t
+
+
+def _conditioning_parts(weights: dict[str, Array], cond: Array) -> tuple[dict, Array]:
+    """Split every bijection's first layer into its slot rows and its ``cond`` rows, and apply
+    the latter to ``cond [..., C]`` as given: ``-> (weights with w1 [K, 2, (N-1)d, H], parts
+    [K, ..., 2H])``. ``(c_i ‖ cond) W1 = c_i W1_slots + cond W1_cond``, so a ``cond`` shared by
+    many joint actions (the actor's alternatives) is multiplied once, not once per action."""
+    n_slot_rows = weights["w1"].shape[-2] - cond.shape[-1]
+    w1_cond = weights["w1"][..., n_slot_rows:, :]  # [K, 2, C, H]
+    parts = jnp.einsum("...c,kgch->k...gh", cond, w1_cond)
+    parts = parts.reshape(*parts.shape[:-2], -1)  # g's hidden units, then h's
+    return weights | {"w1": weights["w1"][..., :n_slot_rows, :]}, parts
 
 
 def _flow(
@@ -107,11 +122,14 @@ def _flow(
     """Run the bijections (``reverse=True``: their inverses, last first); ``-> (u', log_det)``."""
     axis = u.ndim - 2
     others = jnp.asarray(others)
+    cond_parts = None
+    if cond is not None:
+        weights, cond_parts = _conditioning_parts(weights, cond)
 
     def body(carry, xs):
         v, log_det = carry
-        w, i = xs
-        s, t = _scale_shift(w, _context(v, others[i], cond))
+        w, i, cond_part = xs
+        s, t = _scale_shift(w, _context(v, others[i]), cond_part)
         vi = jax.lax.dynamic_index_in_dim(v, i, axis, keepdims=False)
         if reverse:
             new, ld = (vi - t) * jnp.exp(-s), -jnp.sum(s, axis=-1)
@@ -121,7 +139,9 @@ def _flow(
         return (v, log_det + ld), None
 
     log_det0 = jnp.zeros(u.shape[:-2], u.dtype)
-    (u, log_det), _ = jax.lax.scan(body, (u, log_det0), (weights, agents), reverse=reverse)
+    (u, log_det), _ = jax.lax.scan(
+        body, (u, log_det0), (weights, agents, cond_parts), reverse=reverse
+    )
     return u, log_det
 
 
@@ -172,8 +192,13 @@ class IGNT(nn.Module):
         if not jnp.issubdtype(u.dtype, jnp.floating):
             u = u.astype(jnp.float32)
         if cond is not None:
+            # kept as given (shared by every joint action it broadcasts against), but its
+            # leading dims must broadcast to u's
             cond = jnp.asarray(cond, u.dtype)
-            cond = jnp.broadcast_to(cond, (*u.shape[:-2], cond.shape[-1]))
+            if jnp.broadcast_shapes(cond.shape[:-1], u.shape[:-2]) != u.shape[:-2]:
+                raise ValueError(
+                    f"IGNT: cond {cond.shape} must broadcast to u's leading dims {u.shape[:-2]}"
+                )
         return u, cond
 
     def __call__(self, u: Array, cond: Array | None = None) -> tuple[Array, Array]:

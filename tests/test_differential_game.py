@@ -7,7 +7,8 @@ from experiments.differential_game import critic_r2, final_joint_actions
 
 
 def test_continuous_critic_fits_the_reward_surface():
-    # Measured R²: qtran_ignt 0.9998 (its joint network sees the whole transformed action).
+    # Measured R²: qtran_ignt 0.9986 and 0.9993 (its joint network sees the whole transformed
+    # action).
     assert critic_r2("qtran_ignt") >= 0.95
 
 

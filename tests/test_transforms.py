@@ -225,6 +225,23 @@ def test_bad_arguments():
         IGNT(3, 2).init(jax.random.key(0), jnp.zeros((2, 2)))
 
 
+def test_a_shared_cond_broadcasts_and_equals_its_copies():
+    """A cond shared by many joint actions (the actor's alternatives) may come with singleton
+    axes: F and F^-1 equal the results with the cond copied out to every joint action."""
+    n, d, c = 3, 2, 4
+    module = IGNT(n, d, passes=2, hidden=16, order="alternate")
+    u = _normal(0, (5, 6, n, d))  # 5 steps x 6 joint actions each
+    cond = _normal(1, (5, 1, c))  # one state per step
+    params = _random_params(module, 2, u, cond)
+    copied = jnp.broadcast_to(cond, (5, 6, c))
+    shared_fwd, copied_fwd = module.apply(params, u, cond), module.apply(params, u, copied)
+    np.testing.assert_allclose(shared_fwd[0], copied_fwd[0], rtol=1e-6, atol=1e-6)
+    inv = module.apply(params, shared_fwd[0], cond, method=IGNT.inverse)
+    np.testing.assert_allclose(inv, u, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="broadcast"):  # more leading dims than u has
+        module.apply(params, u[0], cond)
+
+
 def test_vdn_critic_with_ignt_represents_the_matrix_game():
     """Fitted on QTRAN's 9 joint actions, Σ_i Q_i(F(u)_i) reproduces the non-monotonic payoff;
     the additive critic without the transform (identity) cannot (its best MSE is ~50)."""

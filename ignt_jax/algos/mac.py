@@ -191,16 +191,15 @@ def own_action_values(
     ``α logsumexp(own_q / α)`` over available actions (FOP's ``V_i``, held fixed over the
     alternatives).
     """
-    n, a = u_onehot.shape[-2:]
+    n = u_onehot.shape[-2]
     alt = replace_own_action(u_onehot)
     # The features and the state are shared by the N x A alternatives of a step: they enter
-    # with singleton alternative axes and broadcast, so that the utility's feature matmul and
-    # the mixers' state-only networks (QMIX's hypernetworks, V(s)) run once per step.
+    # with singleton alternative axes and broadcast, so that every layer's feature or state
+    # part (the utility's feature matmul, QMIX's hypernetworks, V(s), the state rows of
+    # QTRAN's, FOP's and a state-conditioned transform's first layers) runs once per step.
     feats_shared = features[..., None, None, :, :]  # [..., 1, 1, N, H]
     state_shared = state[..., None, None, :]  # [..., 1, 1, S]
-    cond = None
-    if nets.condition_on_state:
-        cond = jnp.broadcast_to(state_shared, (*state.shape[:-1], n, a, state.shape[-1]))
+    cond = state_shared if nets.condition_on_state else None
     u_tilde, _ = nets.transform.apply(critic["transform"], alt, cond)
     qs_alt = nets.utility.apply(critic["utility"], feats_shared, u_tilde)  # [..., N, A, N]
     own_q = jnp.einsum("...iaj,ij->...ia", qs_alt, jnp.eye(n, dtype=qs_alt.dtype))
