@@ -20,6 +20,10 @@ is its own and no compile cache is shared.
   runs its whole training under one ``jit``, so it is timed at two budgets: the steady rate is
   ``Δsteps / Δwall`` and the fixed cost ``wall(small) - small / rate`` is startup plus compile
   (the interpreter's start and imports are timed apart and subtracted for ``compile_s``).
+* ``paired`` (``--paired-rounds R``, default 3): the peer's in-process run and our ``qmix`` run
+  in turn, R times, each in a fresh process. This machine's speed drifts between processes
+  (the same QMIX run took 15.8k to 21.9k env-steps/s in three bench runs minutes apart), so
+  the ratio within a round, and its median over the rounds, is the comparison to read.
 
 The settings are JaxMARL's ``ql_rnn_mpe`` mapped onto our Config (``settings`` in the output
 says how). The two CPU cores may be shared: ``os.getloadavg()`` is recorded with each number.
@@ -345,6 +349,63 @@ def measure_peer_inprocess(
     )
 
 
+def peer_env() -> dict[str, str]:
+    """The peer's child environment: no wandb, full Hydra errors, none of our PYTHONPATH."""
+    env = dict(os.environ, WANDB_MODE="disabled", HYDRA_FULL_ERROR="1")
+    env.pop("PYTHONPATH", None)
+    return env
+
+
+def paired_rounds(
+    fields: dict[str, Any],
+    repo: str,
+    python: str,
+    budget: int,
+    seed: int,
+    rounds: int,
+    timeout: float,
+) -> dict[str, Any]:
+    """Our QMIX and the peer's, ``rounds`` times in turn (each a fresh process): on a machine
+    whose speed drifts between processes, the ratio within a round is the comparison, and the
+    median over rounds the headline."""
+    import statistics
+
+    def run_peer() -> dict[str, Any]:
+        return measure_peer_inprocess(repo, python, budget, seed, peer_env(), timeout)
+
+    def run_ours() -> dict[str, Any]:
+        return measure_ours(fields | {"algo": "qmix", "seeds": 1}, timeout)
+
+    rows = []
+    for k in range(rounds):
+        # Alternate which goes first, so that a drift within a round favours neither.
+        if k % 2 == 0:
+            peer, ours = run_peer(), run_ours()
+        else:
+            ours, peer = run_ours(), run_peer()
+        if "env_steps_per_s" not in peer or "env_steps_per_s" not in ours:
+            return {"skipped": "a paired run failed", "peer": peer, "qmix": ours}
+        row = {
+            "peer": peer["env_steps_per_s"],
+            "qmix": ours["env_steps_per_s"],
+            "peer_first": k % 2 == 0,
+        }
+        row["ratio"] = round(row["qmix"] / row["peer"], 3)
+        row["loadavg"] = ours["loadavg"]
+        rows.append(row)
+        _log(f"paired round: {row}")
+    ratios = [r["ratio"] for r in rows]
+    return {
+        "method": "per round: the peer's in-process run and our qmix (bench settings), each in "
+        "its own process, the peer first in even rounds and second in odd ones; ratio = ours / "
+        "peer within the round",
+        "rounds": rows,
+        "median_ratio": statistics.median(ratios),
+        "min_ratio": min(ratios),
+        "max_ratio": max(ratios),
+    }
+
+
 def measure_peer(
     repo: str | None, python: str | None, budgets: tuple[int, int], seed: int, timeout: float
 ) -> dict[str, Any]:
@@ -354,8 +415,7 @@ def measure_peer(
     script = Path(repo) / JAXMARL_SCRIPT
     if not script.is_file() or not Path(python).exists():
         return {"skipped": f"{script} or {python} not found", "what": note}
-    env = dict(os.environ, WANDB_MODE="disabled", HYDRA_FULL_ERROR="1")
-    env.pop("PYTHONPATH", None)
+    env = peer_env()
     imports = "import jax, jaxmarl, hydra, omegaconf, wandb, flashbax, chex, optax, flax"
     with tempfile.TemporaryDirectory() as tmp:
         startup = run_child([python, "-c", imports], Path(tmp), env, timeout)
@@ -466,6 +526,12 @@ def main(argv: list[str] | None = None) -> int:
         "--jaxmarl-python",
         default=DEFAULT_JAXMARL_PYTHON if Path(DEFAULT_JAXMARL_PYTHON).exists() else None,
     )
+    parser.add_argument(
+        "--paired-rounds",
+        type=int,
+        default=3,
+        help="rounds of (peer, our qmix) timed in turn, for the drift-robust ratio (0: skip)",
+    )
     parser.add_argument("--no-scaling", action="store_true")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timeout", type=float, default=900.0, help="per child process, s")
@@ -536,6 +602,16 @@ def main(argv: list[str] | None = None) -> int:
         results[algo] = measure_ours(fields | {"algo": algo, "seeds": 1}, args.timeout)
         _log(f"{algo}: {results[algo].get('env_steps_per_s', results[algo].get('error'))}")
     report["algos"] = {a: results[a] for a in algos}
+    if args.paired_rounds and "env_steps_per_s" in report["peer"] and "qmix" in algos:
+        report["paired"] = paired_rounds(
+            fields,
+            args.jaxmarl_repo,
+            args.jaxmarl_python,
+            peer_budgets[-1],
+            args.seed,
+            args.paired_rounds,
+            args.timeout,
+        )
 
     if not args.no_scaling:
         chunk = max(1, scaling_steps // args.scaling_chunks)
@@ -657,6 +733,13 @@ def targets(report: dict[str, Any]) -> dict[str, Any]:
             "met_by": sorted(a for a, v in ratios.items() if v >= 1.5),
             "missed_by": sorted(a for a, v in ratios.items() if v < 1.5),
         }
+        paired = report.get("paired", {})
+        if "median_ratio" in paired:
+            out["at_least_1.5x_jaxmarl_qmix"]["qmix_paired_median"] = {
+                "ratio": paired["median_ratio"],
+                "met": paired["median_ratio"] >= 1.5,
+                "rounds": len(paired["rounds"]),
+            }
     return out
 
 
