@@ -149,7 +149,9 @@ class IGNT(nn.Module):
     """IGNT transform ``F``: ``u [..., N, d] -> (ũ [..., N, d], log_det [...])`` (Eq. 8).
 
     ``cond [..., cond_dim]`` (optional, e.g. the global state) is appended to every ``c_i``;
-    a module initialised with ``cond`` must be applied with a ``cond`` of the same width.
+    a module initialised with ``cond`` must be applied with a ``cond`` of the same width. Its
+    leading dims need only broadcast to ``u``'s: one state per step against the many joint
+    actions of that step (``[T, 1, C]`` with ``u [T, K, N, d]``) is multiplied once.
     ``identity=True`` is the ablation: ``(u, 0)`` and no parameters. Use ``inverse`` through
     ``module.apply(params, ũ, cond, method=IGNT.inverse)``.
     """
