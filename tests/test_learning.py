@@ -27,7 +27,8 @@ def random_policy_return(env_name: str, episodes: int = 1024) -> float:
 
 def test_default_run_improves_cooperative_navigation_over_random():
     """Measured: random policy -26.2 (1024 episodes, s.e. 0.25); the default vdn_ignt run
-    (30k env steps, 2 seeds) ends at a mean greedy return of -21.0. Threshold: random + 2.5."""
+    (30k env steps, 2 seeds) ends at a mean greedy return of -22.0 (seeds -22.2 and -21.8; an
+    earlier build -21.0). Threshold: random + 2.5."""
     config = Config(**DEFAULTS)
     _, history = train_seeds(config)
     final = float(np.mean(history[-1]["eval_return"]))
