@@ -29,6 +29,8 @@ ALGOS = (
     "fop_mac",
 )
 
+ACTOR_ESTIMATORS = ("exact", "sample", "sample_baseline")
+
 
 class ConfigError(ValueError):
     """A bad configuration value; the message names the field and what is allowed."""
@@ -52,6 +54,10 @@ class Config:
     # once more than this many steps are collected and the buffer holds a batch. 0 (the
     # default): as PyMARL, as soon as the buffer holds a batch.
     learning_starts: int = 0
+    # Time-outs as terminal (no bootstrap), as SMAC under its default continuing_episode=False
+    # and PyMARL's episode runner store them; False (the default): a time-out is a truncation
+    # and the target bootstraps from the next state.
+    timeout_terminal: bool = False
     # Updates run on the sampled batch cut to the shortest of this many evenly spaced lengths
     # (up to the episode limit) that holds its longest episode, as PyMARL cuts each batch to
     # its longest episode (max_t_filled); the losses are unchanged (padding is masked). 1: every
@@ -69,6 +75,9 @@ class Config:
     td_lambda: float = 0.0  # 0: one-step targets
     # ----- networks
     hidden_dim: int = 64
+    # "torch": every network of a PyTorch reference starts from PyTorch's defaults (nn.Linear,
+    # nn.GRUCell; ignt_jax.torch_init); "flax": flax's defaults (LeCun normal, zero biases).
+    init: str = "torch"
     mixing_embed_dim: int = 32
     hypernet_embed: int = 64
     qtran_hidden: int = 64
@@ -88,6 +97,10 @@ class Config:
     # ----- critics (actor-critics): 0 = as X's reference, 2 for FOP's structure, 1 otherwise
     critics: int = 0  # or 1, or 2 (targets and actors use the minimum, as in FOP / SAC)
     # ----- the IGNT transform
+    # The actor's gradient estimator (IGNT-MAC): "exact" (Eq. 15, every agent's expectation
+    # over its own actions), "sample" (Eq. 16, one joint sample, the score function) or
+    # "sample_baseline" (Eq. 16 with a baseline that needs no per-agent alternatives).
+    actor_estimator: str = "exact"
     transform: str = "ignt"  # "ignt" or "identity"; set by the algo name unless given
     transform_passes: int = 1
     transform_hidden: int = 64
@@ -223,6 +236,13 @@ def _validate(c: Config) -> None:
     )
     _check(c.optimizer in ("rmsprop", "adam"), "optimizer", c.optimizer, "'rmsprop' or 'adam'")
     _check(c.alpha_mode in ("anneal", "auto"), "alpha_mode", c.alpha_mode, "'anneal' or 'auto'")
+    _check(c.init in ("torch", "flax"), "init", c.init, "'torch' or 'flax'")
+    _check(
+        c.actor_estimator in ACTOR_ESTIMATORS,
+        "actor_estimator",
+        c.actor_estimator,
+        f"one of {', '.join(ACTOR_ESTIMATORS)}",
+    )
     _check(c.transform in ("ignt", "identity"), "transform", c.transform, "'ignt' or 'identity'")
     _check(
         c.transform_order in ("forward", "reverse", "alternate"),

@@ -15,8 +15,6 @@ References matched (layer sizes, activations, stop-gradients):
 
 from __future__ import annotations
 
-import functools
-
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -44,22 +42,14 @@ class VDNMixer(nn.Module):
         return jnp.sum(qs, axis=-1)
 
 
-# PyTorch's default ``nn.Linear`` weight init, U(±1/sqrt(fan_in)), which PyMARL's QMIX mixer
-# trains from. Flax's default (LeCun normal) is sqrt(3) times wider per layer; through the two-
-# layer hypernetworks that started QMIX's mixing weights about 3x larger, and on cooperative
-# navigation its Q values then rose above zero (all rewards are negative) and its greedy return
-# fell from -35 to -70, where with this init Q stays negative and the return rises to about -22.
-TORCH_LINEAR_INIT = nn.initializers.variance_scaling(1.0 / 3.0, "fan_in", "uniform")
-TorchDense = functools.partial(nn.Dense, kernel_init=TORCH_LINEAR_INIT)
-
-
 class QMixer(nn.Module):
     """QMIX (PyMARL): a monotonic mixing network whose weights come from hypernetworks of ``s``.
 
     ``hidden = elu(qs · |W1(s)| + b1(s))``, ``Q_tot = hidden · |W_final(s)| + V(s)`` with
     ``W1, W_final``: ``Dense(hypernet_embed) → ReLU → Dense`` (``hypernet_layers=2``) or one
     ``Dense`` (``hypernet_layers=1``), ``b1``: one ``Dense``, ``V``: ``Dense(embed) → ReLU →
-    Dense(1)``, every kernel initialised as PyTorch's (PyMARL's) ``nn.Linear``. ``|·|`` makes
+    Dense(1)`` (PyTorch's initialisation comes from ``ignt_jax.torch_init``, as for every
+    network of a PyTorch reference). ``|·|`` makes
     ``∂Q_tot/∂Q_i ≥ 0`` (monotonicity, the IGM sufficient condition).
     ``qs [..., N]``, ``state [..., S]`` (its leading dims broadcast against ``qs``'s) ``-> [...]``.
     """
@@ -71,10 +61,10 @@ class QMixer(nn.Module):
 
     def _hypernet(self, state: Array, out: int, name: str) -> Array:
         if self.hypernet_layers == 1:
-            return TorchDense(out, name=name)(state)
+            return nn.Dense(out, name=name)(state)
         if self.hypernet_layers == 2:
-            h = nn.relu(TorchDense(self.hypernet_embed, name=f"{name}_0")(state))
-            return TorchDense(out, name=f"{name}_1")(h)
+            h = nn.relu(nn.Dense(self.hypernet_embed, name=f"{name}_0")(state))
+            return nn.Dense(out, name=f"{name}_1")(h)
         raise ValueError(f"QMixer: hypernet_layers must be 1 or 2, got {self.hypernet_layers}")
 
     @nn.compact
@@ -86,10 +76,10 @@ class QMixer(nn.Module):
         # ``qs``: a state shared by many joint actions (``[..., 1, 1, S]`` against the actor's
         # alternatives ``qs [..., N, A, N]``) is put through them once, not once per action.
         w1 = jnp.abs(self._hypernet(state, n * e, "hyper_w_1")).reshape(*state.shape[:-1], n, e)
-        b1 = TorchDense(e, name="hyper_b_1")(state)
+        b1 = nn.Dense(e, name="hyper_b_1")(state)
         hidden = nn.elu(jnp.einsum("...n,...ne->...e", qs, w1) + b1)
         w_final = jnp.abs(self._hypernet(state, e, "hyper_w_final"))
-        v = TorchDense(1, name="V_1")(nn.relu(TorchDense(e, name="V_0")(state)))[..., 0]
+        v = nn.Dense(1, name="V_1")(nn.relu(nn.Dense(e, name="V_0")(state)))[..., 0]
         return jnp.sum(hidden * w_final, axis=-1) + v
 
 

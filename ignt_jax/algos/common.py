@@ -13,6 +13,7 @@ from ignt_jax.buffer import Episode
 from ignt_jax.config import Config
 from ignt_jax.mixers import masked_mean
 from ignt_jax.networks import agent_inputs
+from ignt_jax.torch_init import torch_reinit
 
 Array = jax.Array
 
@@ -40,10 +41,21 @@ def critics_td_loss(q: Array, targets: Array, mask: Array) -> Array:
     return jnp.sum(jax.vmap(lambda q_c: masked_mean((q_c - targets) ** 2, mask))(q))
 
 
+def initialise_as(config: Config, params, key: Array):
+    """``params`` redrawn as PyTorch initialises them (``config.init == "torch"``, the
+    reference implementations' start; IGNT's transform keeps its own) or as flax drew them."""
+    return torch_reinit(params, key) if config.init == "torch" else params
+
+
 def make_optimizer(config: Config, lr: float) -> optax.GradientTransformation:
-    """PyMARL's optimiser: global-norm clipping, then RMSprop (alpha 0.99, eps 1e-5) or Adam."""
+    """PyMARL's optimiser: global-norm clipping, then RMSprop (alpha 0.99, eps 1e-5) or Adam.
+
+    RMSprop as PyTorch's ``torch.optim.RMSprop`` (PyMARL ``src/learners/q_learner.py`` line 30,
+    the FOP release's ``src/learners/fop_learner.py`` lines 40-42): ``g / (sqrt(v) + eps)``, eps outside the
+    root, where optax's default is ``g / sqrt(v + eps)`` (29x smaller first steps at |g| 1e-3).
+    """
     if config.optimizer == "rmsprop":
-        opt = optax.rmsprop(lr, decay=config.rms_alpha, eps=config.rms_eps)
+        opt = optax.rmsprop(lr, decay=config.rms_alpha, eps=config.rms_eps, eps_in_sqrt=False)
     else:
         opt = optax.adam(lr)
     return optax.chain(optax.clip_by_global_norm(config.grad_clip), opt)

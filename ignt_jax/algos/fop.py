@@ -23,6 +23,7 @@ from ignt_jax.algos.common import (
     episode_inputs,
     gather_actions,
     gradient_step,
+    initialise_as,
     masked_mean,
     zero_hidden,
 )
@@ -124,7 +125,7 @@ def make_fop(config: Config, env: Env) -> Algorithm:
     n, a = env.num_agents, env.n_actions
 
     def init(key: Array) -> LearnerState:
-        key_actor, key_q, key_mixer = jax.random.split(key, 3)
+        key_actor, key_q, key_mixer, key_torch = jax.random.split(key, 4)
         h = jnp.zeros((1, n, config.hidden_dim))
         x = jnp.zeros((1, n, env.obs_dim + a + n))
         mixer_args = (jnp.zeros((1, n)), jnp.zeros((1, env.state_dim)), h, jnp.zeros((1, n, a)))
@@ -142,6 +143,7 @@ def make_fop(config: Config, env: Env) -> Algorithm:
             if config.alpha_mode == "auto"
             else jnp.zeros(()),
         }
+        params = initialise_as(config, params, key_torch)
         opt_state = make_optimizer_tree(config, params).init(params)
         return LearnerState(params=params, target_params=params, opt_state=opt_state)
 

@@ -36,6 +36,7 @@ from ignt_jax.algos.common import (
     critics_td_loss,
     episode_inputs,
     gradient_step,
+    initialise_as,
     make_optimizer,
     masked_mean,
     zero_hidden,
@@ -429,7 +430,9 @@ def make_mac(config: Config, env: Env) -> Algorithm:
     optimizer_for = lambda params: make_optimizer_tree(config, params)  # noqa: E731
 
     def init(key: Array) -> LearnerState:
+        key, key_torch = jax.random.split(key)
         params = init_params(nets, key, env.obs_dim, env.state_dim, config.n_critics)
+        params = initialise_as(config, params, key_torch)
         if config.alpha_mode == "auto":
             params["log_alpha"] = jnp.log(jnp.float32(config.alpha_start))
         return LearnerState(

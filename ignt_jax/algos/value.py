@@ -20,6 +20,7 @@ from ignt_jax.algos.common import (
     episode_inputs,
     gather_actions,
     gradient_step,
+    initialise_as,
     make_optimizer,
     masked_mean,
     zero_hidden,
@@ -119,7 +120,7 @@ def make_value(config: Config, env: Env) -> Algorithm:
     optimizer = make_optimizer(config, config.lr)
 
     def init(key: Array) -> LearnerState:
-        key_agent, key_mixer = jax.random.split(key)
+        key_agent, key_mixer, key_torch = jax.random.split(key, 3)
         h = jnp.zeros((1, n, config.hidden_dim))
         x = jnp.zeros((1, n, env.obs_dim + n_actions + n))
         params = {
@@ -132,6 +133,7 @@ def make_value(config: Config, env: Env) -> Algorithm:
                 jnp.zeros((1, n, n_actions)),
             ),
         }
+        params = initialise_as(config, params, key_torch)
         return LearnerState(params=params, target_params=params, opt_state=optimizer.init(params))
 
     def act(params, hidden, obs, last_action, avail, key, t_env, explore):
