@@ -1,9 +1,17 @@
-"""Atomic, pickle-free checkpoints of arbitrary pytrees (flax msgpack + a JSON sidecar).
+"""Atomic, verified, pickle-free checkpoints of arbitrary pytrees (flax msgpack + a JSON
+sidecar).
 
 Layout of a checkpoint directory::
 
-    ckpt_000012000.msgpack   # {"format": 1, "step": ..., "typed_keys": {...}, "state": ...}
-    ckpt_000012000.json      # {"format": 1, "step": ..., "metadata": {...}}
+    ckpt_000012000.msgpack   # {"format": 2, "step": ..., "sha256": ..., "body": bytes}
+    ckpt_000012000.json      # {"format": 2, "step": ..., "sha256": ..., "metadata": {...}}
+
+``body`` is the msgpack of ``{"typed_keys": {...}, "state": ...}`` and ``sha256`` its digest,
+recorded in both files. :func:`restore_checkpoint` verifies before it decodes anything: the
+digest (one flipped bit anywhere in the state is caught), the step in the file against the step
+in its name (a checkpoint renamed into another's place), and the sidecar's step and digest
+against the msgpack's (a msgpack from another save beside this sidecar). Every failure is a
+:class:`CheckpointError` naming the file and the reason. Format 1 files (no digest) still load.
 
 The msgpack file is the commit point: the sidecar is written first, so a visible checkpoint
 always has its metadata, and both are written to a temp file in the same directory, fsynced
@@ -16,6 +24,7 @@ Typed PRNG keys (``jax.random.key``) cannot be serialised directly; they are sto
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -28,11 +37,16 @@ import jax
 import numpy as np
 from flax import serialization
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+_READABLE_FORMATS = (1, 2)
 _CKPT_RE = re.compile(r"^ckpt_(\d{9,})\.msgpack$")
 _SCALARS = (bool, int, float, complex, np.generic)
 
 PyTree = Any
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be trusted; the message names the file and the reason."""
 
 
 def checkpoint_path(directory: str | os.PathLike[str], step: int) -> Path:
@@ -135,13 +149,14 @@ def save_checkpoint(
     step: int,
     tree: PyTree,
     metadata: Mapping[str, Any],
-    keep: int = 3,
+    keep: int = 1,
 ) -> Path:
     """Atomically write ``tree`` (and JSON ``metadata``) as the checkpoint for ``step``.
 
-    Keeps the newest ``keep`` checkpoints and deletes older ones. Everything is serialised in
-    memory before any file is touched, so a bad leaf or non-JSON metadata writes nothing.
-    Returns the msgpack path.
+    Keeps the newest ``keep`` checkpoints up to ``step`` and deletes older ones; checkpoints
+    of later steps are never touched (they are not this save's predecessors). Everything is
+    serialised in memory before any file is touched, so a bad leaf or non-JSON metadata writes
+    nothing. Returns the msgpack path.
     """
     if keep < 1:
         raise ValueError(f"keep must be >= 1, got {keep}")
@@ -158,9 +173,11 @@ def save_checkpoint(
         return _leaf_to_numpy(path, leaf)
 
     state = _map_state(serialization.to_state_dict(tree), encode)
-    payload = {"format": FORMAT_VERSION, "step": step, "typed_keys": typed_keys, "state": state}
-    data = serialization.msgpack_serialize(payload)
-    sidecar = {"format": FORMAT_VERSION, "step": step, "metadata": dict(metadata)}
+    body = serialization.msgpack_serialize({"typed_keys": typed_keys, "state": state})
+    digest = hashlib.sha256(body).hexdigest()
+    header = {"format": FORMAT_VERSION, "step": step, "sha256": digest}
+    data = serialization.msgpack_serialize(header | {"body": body})
+    sidecar = header | {"metadata": dict(metadata)}
     sidecar_bytes = json.dumps(sidecar, indent=2, sort_keys=True).encode()
 
     directory = Path(directory)
@@ -168,29 +185,92 @@ def save_checkpoint(
     path = checkpoint_path(directory, step)
     atomic_write(_sidecar_path(path), sidecar_bytes)  # sidecar first: msgpack is the commit
     atomic_write(path, data)
-    _prune(directory, keep)
+    _prune(directory, step, keep)
     return path
 
 
-def _prune(directory: Path, keep: int) -> None:
-    """Delete all but the newest ``keep`` checkpoints (msgpack first, so none lacks a sidecar).
+def _prune(directory: Path, step: int, keep: int) -> None:
+    """Delete all but the newest ``keep`` checkpoints of steps ``<= step`` (msgpack first, so
+    none lacks a sidecar); later steps are left alone.
 
-    Also removes sidecars orphaned by a crash between the two renames of an earlier save.
+    Also removes sidecars (of steps ``<= step``) orphaned by a crash between the two renames
+    of an earlier save.
     """
-    ckpts = list_checkpoints(directory)
+    ckpts = [(s, p) for s, p in list_checkpoints(directory) if s <= step]
     for _, old in ckpts[:-keep]:
         old.unlink(missing_ok=True)
         _sidecar_path(old).unlink(missing_ok=True)
     kept = {p.with_suffix(".json").name for _, p in ckpts[-keep:]}
     for sidecar in directory.glob("ckpt_*.json"):
-        if sidecar.name not in kept and _CKPT_RE.match(sidecar.with_suffix(".msgpack").name):
+        m = _CKPT_RE.match(sidecar.with_suffix(".msgpack").name)
+        if m and int(m.group(1)) <= step and sidecar.name not in kept:
             sidecar.unlink(missing_ok=True)
+
+
+def _read_sidecar(path: Path) -> dict[str, Any]:
+    sidecar = _sidecar_path(path)
+    try:
+        saved = json.loads(sidecar.read_text())
+    except FileNotFoundError:
+        raise CheckpointError(
+            f"checkpoint {path.name}: its sidecar {sidecar.name} is missing"
+        ) from None
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as err:
+        raise CheckpointError(
+            f"checkpoint {path.name}: sidecar {sidecar.name} is unreadable ({err})"
+        ) from err
+    if not isinstance(saved, dict) or not isinstance(saved.get("metadata"), dict):
+        raise CheckpointError(f"checkpoint {path.name}: sidecar {sidecar.name} has no metadata")
+    return saved
 
 
 def load_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
     """The metadata dict saved with the checkpoint at ``path`` (the .msgpack or its .json)."""
-    sidecar = json.loads(_sidecar_path(path).read_text())
-    return sidecar["metadata"]
+    return _read_sidecar(Path(path).with_suffix(".msgpack"))["metadata"]
+
+
+def _step_in_name(path: Path) -> int | None:
+    m = _CKPT_RE.match(path.name)
+    return int(m.group(1)) if m else None
+
+
+def read_verified(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The decoded ``{"typed_keys", "state"}`` of the checkpoint at ``path``, after checking
+    its digest, its step against its name and its sidecar; a :class:`CheckpointError` names
+    the file and what is wrong."""
+    path = Path(path)
+    name = path.name
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise CheckpointError(f"checkpoint {name} is unreadable ({err.strerror or err})") from err
+    try:
+        payload = serialization.msgpack_restore(raw)
+    except Exception as err:  # msgpack raises several types for truncated or garbled input
+        raise CheckpointError(f"checkpoint {name} is damaged (not msgpack: {err})") from err
+    if not isinstance(payload, dict) or payload.get("format") not in _READABLE_FORMATS:
+        raise CheckpointError(f"{name} is not an ignt_jax checkpoint (format {FORMAT_VERSION})")
+    step = payload.get("step")
+    if _step_in_name(path) is not None and step != _step_in_name(path):
+        raise CheckpointError(
+            f"checkpoint {name} holds step {step}, not the step {_step_in_name(path)} its name "
+            "says (a checkpoint moved into another's place)"
+        )
+    if payload["format"] == 1:
+        return payload  # written before digests existed
+    body = payload.get("body")
+    if not isinstance(body, bytes) or hashlib.sha256(body).hexdigest() != payload.get("sha256"):
+        raise CheckpointError(f"checkpoint {name} is damaged (its sha256 does not match)")
+    sidecar = _read_sidecar(path)
+    if (sidecar.get("step"), sidecar.get("sha256")) != (step, payload["sha256"]):
+        raise CheckpointError(
+            f"checkpoint {name} does not belong to its sidecar {_sidecar_path(path).name} "
+            "(different step or sha256)"
+        )
+    try:
+        return serialization.msgpack_restore(body)
+    except Exception as err:
+        raise CheckpointError(f"checkpoint {name} is damaged ({err})") from err
 
 
 def _describe(x: Any) -> str:
@@ -200,15 +280,14 @@ def _describe(x: Any) -> str:
 def restore_checkpoint(path: str | os.PathLike[str], target_tree: PyTree) -> PyTree:
     """Load the checkpoint at ``path`` into the structure of ``target_tree``.
 
+    The file is verified first (:func:`read_verified`, a :class:`CheckpointError` if it fails).
     The saved tree must have the same leaf paths, dtypes and shapes as ``target_tree`` and the
     same leaves must be typed PRNG keys (of the same implementation); otherwise a ValueError
     names the first offending leaf path. Leaves come back as the target's kind: jax arrays
     (placed like the target leaf), numpy arrays or Python scalars.
     """
     path = Path(path)
-    payload = serialization.msgpack_restore(path.read_bytes())
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT_VERSION:
-        raise ValueError(f"{path} is not an ignt_jax checkpoint (format {FORMAT_VERSION})")
+    payload = read_verified(path)
     saved = _flatten_state(payload["state"])
     saved_typed: dict[str, str] = payload["typed_keys"]
 
@@ -217,7 +296,7 @@ def restore_checkpoint(path: str | os.PathLike[str], target_tree: PyTree) -> PyT
     missing = sorted(set(target) - set(saved))
     extra = sorted(set(saved) - set(target))
     if missing or extra:
-        raise ValueError(
+        raise CheckpointError(
             f"checkpoint {path.name} does not match the target tree: "
             f"leaves missing from checkpoint {missing}, unexpected leaves in checkpoint {extra}"
         )
@@ -228,21 +307,25 @@ def restore_checkpoint(path: str | os.PathLike[str], target_tree: PyTree) -> PyT
         typed = _is_typed_key(t)
         if typed != (leaf_path in saved_typed):
             kinds = ("raw array", "typed PRNG key")
-            raise ValueError(
+            raise CheckpointError(
                 f"{where}: target is a {kinds[typed]} but checkpoint holds a "
                 f"{kinds[leaf_path in saved_typed]}"
             )
         if typed:
             impl = str(jax.random.key_impl(t))
             if impl != saved_typed[leaf_path]:
-                raise ValueError(f"{where}: key impl {saved_typed[leaf_path]} != target {impl}")
+                raise CheckpointError(
+                    f"{where}: key impl {saved_typed[leaf_path]} != target {impl}"
+                )
             t_arr = np.asarray(jax.random.key_data(t))
         else:
             t_arr = _leaf_to_numpy(leaf_path, t)
         if (t_arr is None) != (s is None) or (
             t_arr is not None and (t_arr.dtype != s.dtype or t_arr.shape != s.shape)
         ):
-            raise ValueError(f"{where}: checkpoint has {_describe(s)}, target {_describe(t_arr)}")
+            raise CheckpointError(
+                f"{where}: checkpoint has {_describe(s)}, target {_describe(t_arr)}"
+            )
         if typed:
             key = jax.random.wrap_key_data(s, impl=saved_typed[leaf_path])
             return jax.device_put(key, t.sharding)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from typing import NamedTuple
@@ -10,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from flax import struct
+from flax import serialization, struct
 
 from ignt_jax import checkpoint as ckpt
 from ignt_jax.checkpoint import (
@@ -151,7 +152,7 @@ def test_crash_mid_write_keeps_previous(tmp_path, monkeypatch, fail_on_call):
     assert load_metadata(tmp_path / "ckpt_000000010.msgpack") == {"v": 1}
     assert_bit_exact(restore_checkpoint(tmp_path / "ckpt_000000010.msgpack", make_carry(0)), good)
     # The next successful save clears any sidecar orphaned by the crash.
-    save_checkpoint(tmp_path, 30, make_carry(3), {"v": 3})
+    save_checkpoint(tmp_path, 30, make_carry(3), {"v": 3}, keep=2)
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "ckpt_000000010.json",
         "ckpt_000000010.msgpack",
@@ -181,7 +182,73 @@ def test_unsupported_leaf_names_path(tmp_path):
 def test_sidecar_is_readable_json(tmp_path):
     path = save_checkpoint(tmp_path, 3, {"x": jnp.ones(2)}, {"config": {"lr": 1e-3}})
     sidecar = json.loads(path.with_suffix(".json").read_text())
-    assert sidecar == {"format": 1, "step": 3, "metadata": {"config": {"lr": 1e-3}}}
+    body = serialization.msgpack_restore(path.read_bytes())["body"]
+    assert sidecar == {
+        "format": 2,
+        "step": 3,
+        "sha256": hashlib.sha256(body).hexdigest(),
+        "metadata": {"config": {"lr": 1e-3}},
+    }
+
+
+def test_default_keeps_only_the_latest_and_never_prunes_later_steps(tmp_path):
+    save_checkpoint(tmp_path, 500, make_carry(5), {})  # e.g. an older, longer run's
+    for step in (10, 20):
+        save_checkpoint(tmp_path, step, make_carry(0), {})
+    assert [s for s, _ in ckpt.list_checkpoints(tmp_path)] == [20, 500]
+    assert len(list(tmp_path.glob("*.json"))) == 2
+
+
+def flip_exponent_bit(path, value: np.float32) -> None:
+    """Flip the lowest exponent bit of the stored float32 ``value`` (its last occurrence)."""
+    data = bytearray(path.read_bytes())
+    at = data.rfind(value.tobytes())
+    assert at >= 0
+    data[at + 2] ^= 0x80  # little-endian: bit 23 (the exponent's lowest) is byte 2's top bit
+    path.write_bytes(bytes(data))
+
+
+def test_a_flipped_bit_is_refused_naming_the_file(tmp_path):
+    tree = {"w": jnp.linspace(-1.0, 1.0, 64)}
+    path = save_checkpoint(tmp_path, 7, tree, {})
+    flip_exponent_bit(path, np.float32(1.0))  # the last weight becomes 0.5
+    with pytest.raises(ckpt.CheckpointError, match=r"ckpt_000000007\.msgpack is damaged.*sha256"):
+        restore_checkpoint(path, tree)
+
+
+def test_truncated_file_is_refused(tmp_path):
+    path = save_checkpoint(tmp_path, 7, {"w": jnp.ones(64)}, {})
+    path.write_bytes(path.read_bytes()[:-10])
+    with pytest.raises(ckpt.CheckpointError, match=r"ckpt_000000007\.msgpack is damaged"):
+        restore_checkpoint(path, {"w": jnp.ones(64)})
+
+
+def test_a_checkpoint_renamed_into_place_is_refused(tmp_path):
+    save_checkpoint(tmp_path, 10, {"w": jnp.ones(3)}, {}, keep=2)
+    save_checkpoint(tmp_path, 20, {"w": jnp.zeros(3)}, {}, keep=2)
+    # Same shapes: only the step inside the file tells them apart.
+    os.replace(tmp_path / "ckpt_000000010.msgpack", tmp_path / "ckpt_000000020.msgpack")
+    with pytest.raises(ckpt.CheckpointError, match="holds step 10, not the step 20"):
+        restore_checkpoint(tmp_path / "ckpt_000000020.msgpack", {"w": jnp.ones(3)})
+
+
+def test_a_msgpack_beside_another_saves_sidecar_is_refused(tmp_path):
+    path = save_checkpoint(tmp_path / "a", 10, {"w": jnp.ones(3)}, {})
+    other = save_checkpoint(tmp_path / "b", 10, {"w": jnp.zeros(3)}, {})
+    os.replace(other, path)  # same name and step, the sidecar stays a's
+    with pytest.raises(ckpt.CheckpointError, match="does not belong to its sidecar"):
+        restore_checkpoint(path, {"w": jnp.ones(3)})
+    path.with_suffix(".json").unlink()
+    with pytest.raises(ckpt.CheckpointError, match=r"sidecar ckpt_000000010\.json is missing"):
+        restore_checkpoint(path, {"w": jnp.ones(3)})
+
+
+def test_format_1_checkpoints_still_load(tmp_path):
+    tree = {"w": np.arange(3.0)}
+    payload = {"format": 1, "step": 4, "typed_keys": {}, "state": tree}
+    path = tmp_path / "ckpt_000000004.msgpack"
+    path.write_bytes(serialization.msgpack_serialize(payload))
+    np.testing.assert_array_equal(restore_checkpoint(path, {"w": np.zeros(3)})["w"], tree["w"])
 
 
 @pytest.mark.parametrize(
@@ -216,9 +283,7 @@ def test_nested_mismatch_names_full_path(tmp_path):
 
 
 def test_not_a_checkpoint(tmp_path):
-    from flax import serialization
-
     p = tmp_path / "ckpt_000000001.msgpack"
     p.write_bytes(serialization.msgpack_serialize({"x": np.ones(2)}))
-    with pytest.raises(ValueError, match="not an ignt_jax checkpoint"):
+    with pytest.raises(ckpt.CheckpointError, match="not an ignt_jax checkpoint"):
         restore_checkpoint(p, {"x": np.ones(2)})
