@@ -72,9 +72,30 @@ def buffer_add(buffer: EpisodeBuffer, episodes: Episode) -> EpisodeBuffer:
 
 
 def buffer_sample(buffer: EpisodeBuffer, key: Array, batch_size: int) -> Episode:
-    """``batch_size`` episodes drawn uniformly (with replacement) from the filled slots."""
-    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))
+    """``batch_size`` distinct episodes drawn uniformly from the filled slots (without
+    replacement, as PyMARL's ``ReplayBuffer.sample``: ``np.random.choice(episodes_in_buffer,
+    batch_size, replace=False)``, ``src/components/episode_buffer.py`` line 240).
+
+    Every filled slot gets a uniform score and the ``batch_size`` highest are taken, which is a
+    uniformly random subset. While fewer than ``batch_size`` slots are filled the batch repeats
+    filled slots (the loop does not learn from it then).
+    """
+    scores = jax.random.uniform(key, (buffer.capacity,))
+    filled = jnp.arange(buffer.capacity) < buffer.size
+    _, idx = jax.lax.top_k(jnp.where(filled, scores, -1.0), batch_size)
+    idx = jnp.where(filled[idx], idx, idx % jnp.maximum(buffer.size, 1))
     return jax.tree.map(lambda x: x[idx], buffer.data)
+
+
+def time_outs_terminal(episodes: Episode) -> Episode:
+    """Episodes whose last real step is terminal whether it ended the episode or its time
+    limit did: SMAC with ``continuing_episode=False`` (its default) reports a time-out as
+    ``terminated`` without ``info["episode_limit"]`` (``smac/env/starcraft2/starcraft2.py``
+    lines 528-531), and PyMARL's episode runner then stores ``terminated = True``
+    (``src/runners/episode_runner.py`` line 75), so its targets do not bootstrap there."""
+    mask = episodes.mask
+    later = jnp.concatenate([mask[..., 1:], jnp.zeros_like(mask[..., :1])], axis=-1)
+    return episodes.replace(terminated=episodes.terminated | (mask & ~later))
 
 
 def cut_episodes(episodes: Episode, length: int) -> Episode:

@@ -90,16 +90,34 @@ def test_buffer_ring_insert_and_sample():
     buf = buffer_add(buf, marked)  # wraps: slots 3, 0, 1 overwritten
     assert int(buf.size) == 4 and int(buf.insert_pos) == 2
     np.testing.assert_array_equal(buf.data.reward[:, 0], [101, 101, 1, 101])
-    batch = buffer_sample(buf, jax.random.PRNGKey(1), 64)
-    assert batch.reward.shape == (64, 6)
-    assert set(np.unique(batch.reward[:, 0])) <= {1.0, 101.0}
+    batch = buffer_sample(buf, jax.random.PRNGKey(1), 4)
+    assert batch.reward.shape == (4, 6)
+    # Without replacement (PyMARL's ReplayBuffer.sample): a full batch is every slot once.
+    assert sorted(batch.reward[:, 0].tolist()) == [1.0, 101.0, 101.0, 101.0]
 
 
 def test_sampling_only_from_filled_slots():
     ep = rollout(CountdownEnv(), n_envs=2)
     buf = buffer_add(buffer_init(jax.tree.map(lambda x: x[0], ep), capacity=50), ep)
-    batch = buffer_sample(buf, jax.random.PRNGKey(0), 200)
+    batch = buffer_sample(buf, jax.random.PRNGKey(0), 20)
     assert np.all(batch.mask[:, 0])  # empty slots have mask 0 everywhere
+
+
+def test_sampling_is_a_uniform_subset_without_replacement():
+    """Each draw holds distinct filled slots, and every slot is drawn k/size of the time, as
+    ``np.random.choice(size, k, replace=False)`` (PyMARL episode_buffer.py line 240)."""
+    ep = rollout(CountdownEnv(), n_envs=1)
+    buf = buffer_init(jax.tree.map(lambda x: x[0], ep), capacity=12)
+    for k in range(10):  # slots 0..9 filled, slot j holding reward 1 + j at step 0
+        buf = buffer_add(buf, ep.replace(reward=ep.reward + k))
+    draws = jax.vmap(lambda key: buffer_sample(buf, key, 4).reward[:, 0])(
+        jax.random.split(jax.random.PRNGKey(3), 4000)
+    )
+    draws = np.asarray(draws)
+    assert all(len(set(row)) == 4 for row in draws)  # distinct within a batch
+    assert set(np.unique(draws)) == {1.0 + k for k in range(10)}  # only the filled slots
+    freq = np.array([(draws == 1.0 + k).sum() for k in range(10)]) / draws.size
+    np.testing.assert_allclose(freq, 0.1, atol=0.012)  # 4 sd of a binomial over 16000 picks
 
 
 def test_time_major_swaps_step_axes_only():
