@@ -26,7 +26,14 @@ import envs
 from envs.core import Env
 from ignt_jax.algos.base import Algorithm, ExecuteFn, LearnerState, UpdateFn
 from ignt_jax.algos.registry import make_algorithm
-from ignt_jax.buffer import EpisodeBuffer, buffer_add, buffer_init, buffer_sample, cut_episodes
+from ignt_jax.buffer import (
+    EpisodeBuffer,
+    buffer_add,
+    buffer_init,
+    buffer_sample,
+    cut_episodes,
+    time_outs_terminal,
+)
 from ignt_jax.config import Config, ConfigError
 from ignt_jax.rollout import run_episodes
 
@@ -272,6 +279,8 @@ def iteration(
         True,
         training_execution(algo, config),
     )
+    if config.timeout_terminal:
+        episodes = time_outs_terminal(episodes)
     buffer = buffer_add(carry.buffer, episodes)
     t_env = carry.t_env + jnp.sum(episodes.mask).astype(jnp.int32)
     n_episodes = carry.episodes + config.n_envs
