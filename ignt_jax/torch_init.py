@@ -64,7 +64,7 @@ def torch_reinit(params: Any, key: Array, skip: tuple[str, ...] = ("transform",)
         if not isinstance(node, Mapping):
             return node
         layer_key = jax.random.fold_in(key, _path_hash(path))
-        if _GRU_GATES <= set(node):
+        if set(node) >= _GRU_GATES:
             return _gru(layer_key, node)
         kernel = node.get("kernel")
         if kernel is not None and jnp.ndim(kernel) >= 2:

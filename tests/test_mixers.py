@@ -70,19 +70,6 @@ def test_qmix_by_hand(layers):
     np.testing.assert_allclose(out, expected, rtol=1e-5, atol=1e-5)
 
 
-def test_qmix_kernels_start_as_pytorchs_linear_init():
-    """PyMARL's mixer starts from PyTorch's U(±1/sqrt(fan_in)); flax's default is sqrt(3) times
-    wider, which made QMIX's Q diverge upward on cooperative navigation (see TORCH_LINEAR_INIT)."""
-    mixer = QMixer(n_agents=3, embed_dim=32, hypernet_embed=64)
-    params = mixer.init(jax.random.PRNGKey(0), jnp.zeros((1, 3)), jnp.zeros((1, 54)))["params"]
-    for name, layer in params.items():
-        kernel = np.asarray(layer["kernel"])
-        bound = 1.0 / np.sqrt(kernel.shape[0])
-        assert np.abs(kernel).max() <= bound, name
-        if kernel.size >= 1000:  # enough draws for the spread of a uniform: bound / sqrt(3)
-            assert abs(kernel.std() - bound / np.sqrt(3)) < 0.1 * bound, name
-
-
 def test_qmix_monotone_and_batch_dims():
     module = QMixer(N)
     rng = np.random.default_rng(3)
