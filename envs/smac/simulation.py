@@ -4,9 +4,10 @@ A tick, in order (all decisions use the positions and health at the start of the
 movement and attacks are simultaneous):
 
 1. the scripted enemy AI picks targets (:mod:`envs.smac.ai`);
-2. units with a valid target in weapon range and a ready weapon fire: every hit of the
-   volley lands at once (no damage point, projectile flight or the zealot's second-blade
-   delay); colossi also hit every hostile ground unit on a 2.8 x 0.3 strip across the
+2. weapon cooldowns count down one tick; units with a valid target in weapon range whose
+   cooldown has run out fire (a cooldown of c game-s fires every ceil(16 c) ticks): every
+   hit of the volley lands at once (no damage point, projectile flight or the zealot's
+   second-blade delay); colossi also hit every hostile ground unit on a 2.8 x 0.3 strip across the
    target; a new cooldown (plus SC2's random delay) starts; medivacs heal;
 3. damage: per hit, base + bonus vs attribute; shields absorb first (shield armor 0), the
    rest goes to HP minus armor, never below 0.5 per hit (hits applied in attacker order);
@@ -46,7 +47,7 @@ class World:
     health: Array
     shield: Array
     energy: Array
-    cooldown: Array  # game-s until the weapon is ready
+    cooldown: Array  # game-s of weapon cooldown left (counted down before each tick's check)
     since_damage: Array  # game-s since the unit last took damage (shield regen delay)
     order: Array  # int32, ORDER_*
     target: Array  # int32 unit index, -1 for none
@@ -260,8 +261,13 @@ def tick(sim: Sim, w: World, jitter: Array) -> World:
     t_edge = jnp.sum(pick * edge, 1)
     in_reach = t_edge <= reach
 
-    # Fire and heal (from the positions at the start of the tick).
-    fire = valid_attack & in_reach & (w.cooldown <= 0)
+    # Fire and heal (from the positions at the start of the tick). The cooldown is counted
+    # down before the ready check, as SC2 runs a weapon's cooldown once per game loop and
+    # fires on the first loop where it has run out: a cooldown of c game-s fires every
+    # ceil(16 c) loops (a marine's 0.8608 game-s = 13.8 loops: every 14, SMAC_REFERENCE
+    # §1b). Checking first and counting after made every weapon one loop slower.
+    counted_down = jnp.maximum(w.cooldown - DT, 0.0)
+    fire = valid_attack & in_reach & (counted_down <= 0)
     hits = pick * (fire * jnp.asarray(ro.hits))[:, None]
     if len(sim.line_units):
         strip = line_hits(sim, w.pos, alive, target, fire)
@@ -290,7 +296,7 @@ def tick(sim: Sim, w: World, jitter: Array) -> World:
         health = health + jnp.sum(pick * heal[:, None], 0)
         energy = jnp.where(healer, jnp.minimum(energy + U.ENERGY_REGEN * DT, U.ENERGY_MAX), energy)
     valid = valid_attack | valid_heal
-    cooldown = jnp.where(fire, jnp.asarray(ro.cooldown) + jitter, jnp.maximum(w.cooldown - DT, 0.0))
+    cooldown = jnp.where(fire, jnp.asarray(ro.cooldown) + jitter, counted_down)
 
     # Movement: chase a target out of reach, or go to the destination.
     chase = valid & ~in_reach
