@@ -1,7 +1,8 @@
-"""SMAC mechanics against SC2/SMAC facts: weapon firing periods.
+"""SMAC mechanics against SC2/SMAC facts: weapon firing periods and move availability.
 
 References: shared/SMAC_REFERENCE.md §1b (weapon cooldowns, game-s) and §2 (time base);
-oxwhirl/smac ``smac/env/starcraft2/starcraft2.py`` @d6aab33 (``step_mul=8`` at line 69).
+oxwhirl/smac ``smac/env/starcraft2/starcraft2.py`` @d6aab33 (``step_mul=8`` at line 69,
+``can_move`` at lines 883-899, ``check_bounds`` at lines 924-926).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import envs
 from envs.smac import simulation as S
 from envs.smac import units as U
 from envs.smac.maps import MapSpec
@@ -101,3 +103,44 @@ def test_weapon_fires_every_ceil_cooldown_loops(name):
     expected = np.arange(n_volleys) * period
     for side in volley_ticks(name):
         np.testing.assert_array_equal(side, expected)
+
+
+# ----- move availability ---------------------------------------------------------------------
+def smac_can_move(grid: np.ndarray, x: float, y: float) -> list[bool]:
+    """SMAC's ``can_move`` (starcraft2.py lines 883-899) for N, S, E, W with move_amount 2:
+    the cell ``int()`` of one unit ahead, in bounds (``check_bounds``) and pathable."""
+    probes = [(x, y + 1.0), (x, y - 1.0), (x + 1.0, y), (x - 1.0, y)]
+    cells = [(int(px), int(py)) for px, py in probes]  # int(): truncation toward zero
+    n_x, n_y = grid.shape
+    return [bool(0 <= cx < n_x and 0 <= cy < n_y and grid[cx, cy]) for cx, cy in cells]
+
+
+@pytest.mark.parametrize("map_name", ["8m", "3s_vs_5z", "2c_vs_64zg"])
+def test_move_availability_truncates_as_smac(map_name):
+    """Move bits equal SMAC's rule at points that include x in [0, 1), where a west probe
+    at x - 1 in (-1, 0) truncates to cell 0 (available on open ground) but floors to -1
+    (x = 0 itself probes -1.0 exactly: out of bounds either way)."""
+    env = envs.make(f"smac:{map_name}")
+    grid = env.sim.path_grid
+    xs = [0.0, 0.25, 0.5, 0.75, 0.9375, 1.0, 1.5, 15.25, 30.5, 31.0, 31.75]
+    ys = [0.5, 6.5, 8.0, 10.5, 12.25, 16.0, 19.75, 23.5, 31.5]
+    points = np.array([(x, y) for x in xs for y in ys], np.float32)
+    _, state = env.reset(jax.random.PRNGKey(0))
+    n = env.num_agents
+    avail_fn = jax.jit(env.avail_actions)
+    moves = []
+    for start in range(0, len(points), n):
+        chunk = points[start : start + n]
+        pos = state.world.pos.at[: len(chunk)].set(jnp.asarray(chunk))
+        avail = avail_fn(state.replace(world=state.world.replace(pos=pos)))
+        moves.append(np.asarray(avail)[: len(chunk), 2:6])
+    moves = np.concatenate(moves)
+    expected = np.array([smac_can_move(grid, float(x), float(y)) for x, y in points])
+    np.testing.assert_array_equal(moves, expected)
+    # the case the rule is about: from x in (0, 1) on a walkable row, west stays available
+    west = 3
+    row = next(y for y in ys if grid[0, int(y)])
+    at = {(float(x), float(y)): k for k, (x, y) in enumerate(points)}
+    assert not moves[at[0.0, row], west]
+    for x in (0.25, 0.5, 0.75, 0.9375):
+        assert moves[at[x, row], west]

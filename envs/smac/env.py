@@ -233,8 +233,11 @@ class SMAC(Env):
         alive = w.alive
         pos = w.pos[:n]
         half = MOVE_AMOUNT / 2  # SMAC probes the cell one unit ahead
-        cx = jnp.floor(pos[:, 0:1] + DIRECTIONS[None, :, 0] * half).astype(jnp.int32)
-        cy = jnp.floor(pos[:, 1:2] + DIRECTIONS[None, :, 1] * half).astype(jnp.int32)
+        # int() as SMAC's can_move (oxwhirl/smac starcraft2.py lines 887-894): truncation
+        # toward zero, not floor, so from x in (0, 1) the west probe x - 1 lands in cell 0
+        # (in bounds), not -1; the in-bounds test is check_bounds (lines 896, 924-926).
+        cx = jnp.trunc(pos[:, 0:1] + DIRECTIONS[None, :, 0] * half).astype(jnp.int32)
+        cy = jnp.trunc(pos[:, 1:2] + DIRECTIONS[None, :, 1] * half).astype(jnp.int32)
         inside = (cx >= 0) & (cx < MAP_SIZE) & (cy >= 0) & (cy < MAP_SIZE)
         box = S.as_box(self.sim.path_grid)
         if box is not None:  # rectangular pathable area: no gather needed
