@@ -84,6 +84,15 @@ class Config:
     qtran_opt_coef: float = 1.0
     qtran_nopt_coef: float = 0.1
     fop_heads: int = 4
+    # ----- FOP (the release)
+    # Updates start once the replay holds this many episodes (and a batch): the FOP release's
+    # burn_in_period (src/config/algs/fop.yaml line 25; ReplayBuffer.can_sample,
+    # src/components/episode_buffer.py lines 232-233, counts episodes in the buffer). 0 (the
+    # default): as soon as it holds a batch, as PyMARL.
+    burn_in_episodes: int = 0
+    # FOP's soft values V_i = α logsumexp(Q_i/α): "all" actions, as the release
+    # (src/learners/fop_learner.py lines 153-154, 173-174), or the "available" ones only.
+    fop_soft_values: str = "all"
     # ----- exploration (value-based)
     epsilon_start: float = 1.0
     epsilon_finish: float = 0.05
@@ -269,3 +278,192 @@ def _validate(c: Config) -> None:
         c.batch_size,
         f"<= buffer_size ({c.buffer_size})",
     )
+    _check(
+        0 <= c.burn_in_episodes <= c.buffer_size,
+        "burn_in_episodes",
+        c.burn_in_episodes,
+        f"in [0, buffer_size ({c.buffer_size})]",
+    )
+    _check(
+        c.fop_soft_values in ("all", "available"),
+        "fop_soft_values",
+        c.fop_soft_values,
+        "'all' (the FOP release) or 'available'",
+    )
+
+
+# ----- presets: named, documented compositions of config values -----------------------------
+# Each PyMARL file is one dict of our field names, and a preset composes them as PyMARL's
+# ``main.py`` composes ``default.yaml``, the env's yaml and the algorithm's yaml (later ones
+# win). Fields a file does not set keep ``Config``'s defaults. The line numbers cite
+# oxwhirl/pymarl at its last commit and the FOP release (liyheng/FOP) at its last commit.
+
+# PyMARL ``src/config/default.yaml`` (lines 8, 30-41). ``rnn_hidden_dim`` -> hidden_dim; the
+# agents see obs ‖ last action ‖ agent id (obs_last_action, obs_agent_id: True), as ours do.
+PYMARL_DEFAULT = {
+    "gamma": 0.99,
+    "batch_size": 32,
+    "buffer_size": 32,
+    "lr": 0.0005,
+    "actor_lr": 0.0005,  # default.yaml's lr (agents) where a learner has separate actors
+    "optimizer": "rmsprop",
+    "rms_alpha": 0.99,  # optim_alpha
+    "rms_eps": 0.00001,  # optim_eps
+    "grad_clip": 10.0,  # grad_norm_clip
+    "hidden_dim": 64,  # rnn_hidden_dim
+    # batch_size_run: 1 (line 8) with the episode runner, one gradient step per collected
+    # episode once the buffer can sample a batch (src/run.py lines 169-179): eight envs collected side by
+    # side with eight updates per iteration keep both that ratio and the target refreshes' ratio
+    # to gradient steps (every 200 episodes = every 200 updates).
+    "n_envs": 8,
+    "updates_per_iteration": 8,
+}
+
+# PyMARL ``src/config/envs/sc2.yaml``: continuing_episode False (line 4: a time-out is
+# terminal), test_nepisode 32, test_interval 10000, t_max 2050000 (lines 35-40). The reward
+# settings (reward_death_value 10, reward_win 200, reward_scale_rate 20, reward_only_positive)
+# are the SMAC env's constants (envs/smac/env.py).
+PYMARL_SC2 = {
+    "timeout_terminal": True,
+    "eval_episodes": 32,
+    "eval_interval": 10_000,
+    "total_steps": 2_050_000,
+}
+
+# The algorithms' yaml files (``src/config/algs/``): ε-greedy 1 -> 0.05 over 50k steps, buffer
+# 5000 episodes, target refresh every 200 episodes, double Q (ours always is).
+_EPSILON = {"epsilon_start": 1.0, "epsilon_finish": 0.05, "epsilon_anneal_steps": 50_000}
+PYMARL_ALGS = {
+    # qmix.yaml lines 4-23 (hypernet_layers 2, as QMixer's default)
+    "qmix": _EPSILON
+    | {
+        "buffer_size": 5000,
+        "target_update_interval": 200,
+        "mixing_embed_dim": 32,
+        "hypernet_embed": 64,
+    },
+    # vdn.yaml lines 4-14
+    "vdn": _EPSILON | {"buffer_size": 5000, "target_update_interval": 200},
+    # qtran.yaml lines 4-25: mixing_embed_dim 64 is QTRAN's joint-network width; opt_loss 1,
+    # nopt_min_loss 0.1
+    "qtran": _EPSILON
+    | {
+        "buffer_size": 5000,
+        "target_update_interval": 200,
+        "qtran_hidden": 64,
+        "qtran_opt_coef": 1.0,
+        "qtran_nopt_coef": 0.1,
+    },
+    # FOP release ``src/config/algs/fop.yaml`` lines 3-25: ε 1 -> .05 over 50k steps for the
+    # ε-mixed policy, target every 200, lr and c_lr 0.0005, td_lambda 0.8, buffer 5000,
+    # mixing_embed_dim 32, n_head 4; the temperature max(0.05, 0.5 - t/2e5) of
+    # ``src/learners/fop_learner.py`` line 54 is a linear 0.5 -> 0.05 over 9e4 steps.
+    "fop": _EPSILON
+    | {
+        "buffer_size": 5000,
+        "target_update_interval": 200,
+        "lr": 0.0005,
+        "actor_lr": 0.0005,
+        "td_lambda": 0.8,
+        "mixing_embed_dim": 32,
+        "fop_heads": 4,
+        "alpha_start": 0.5,
+        "alpha_finish": 0.05,
+        "alpha_anneal_steps": 90_000,
+    },
+}
+# IGNT-MAC (X_ignt, X_mac) has X's critic and FOP's soft actors: X's file, then FOP's
+# temperature schedule (the paper trains its actors as FOP's).
+_FOP_TEMPERATURE = {
+    k: PYMARL_ALGS["fop"][k] for k in ("alpha_start", "alpha_finish", "alpha_anneal_steps")
+}
+
+# Settings measured to learn on MPE's 25-step episodes at short budgets (the default CLI run):
+# Adam at 1e-3, 4 updates per iteration, a small temperature (MPE's per-step rewards are about
+# -1, and α = 0.5 would let entropy dominate).
+MPE = {
+    "eval_interval": 5_000,
+    "buffer_size": 1000,
+    "optimizer": "adam",
+    "lr": 1e-3,
+    "actor_lr": 1e-3,
+    "updates_per_iteration": 4,
+    "alpha_start": 0.05,
+    "alpha_finish": 0.01,
+    "alpha_anneal_steps": 20_000,
+}
+# One-step games: 8 episodes per iteration, one update each; the temperature schedule shortened
+# to the budget. Value-based learners see uniformly random joint actions (ε stays 1), as in the
+# QTRAN paper; the actor-critics learn from their own policies.
+_GAME = {
+    "total_steps": 8_000,
+    "eval_interval": 2_000,
+    "n_envs": 8,
+    "buffer_size": 500,
+    "batch_size": 32,
+    "eval_episodes": 1,
+    "target_update_interval": 40,
+    "alpha_anneal_steps": 4_000,
+}
+MATRIX = _GAME | {"env": "games:matrix", "epsilon_finish": 1.0}
+DIFFERENTIAL = _GAME | {"env": "games:differential", "alpha_start": 0.2, "alpha_finish": 0.01}
+
+PRESETS = ("pymarl", "pymarl-parallel", "mpe", "matrix", "differential")
+
+
+def pymarl_values(algo: str, parallel: bool = False) -> dict[str, Any]:
+    """PyMARL's composition for ``algo`` on SMAC: default.yaml, sc2.yaml, then the algorithm's
+    yaml (X_ignt / X_mac: X's, then FOP's temperature). ``parallel``: PyMARL's parallel runner
+    (``batch_size_run: 8``, ``src/runners/parallel_runner.py``), one gradient step per 8
+    collected episodes."""
+    mixer = algo.split("_")[0]
+    values = PYMARL_DEFAULT | PYMARL_SC2 | PYMARL_ALGS[mixer]
+    if algo != mixer:
+        values |= _FOP_TEMPERATURE
+    if parallel:
+        values |= {"n_envs": 8, "updates_per_iteration": 1}
+    return values
+
+
+def preset(name: str, **overrides: Any) -> Config:
+    """A validated ``Config`` from the named preset, ``overrides`` applied last.
+
+    * ``pymarl``: PyMARL's ``default.yaml`` + ``sc2.yaml`` + the algorithm's yaml (FOP: the
+      FOP release's ``fop.yaml``), as those files set them (:func:`pymarl_values`);
+    * ``pymarl-parallel``: the same with PyMARL's parallel runner (one gradient step per 8
+      episodes), for runs that cannot afford one per episode;
+    * ``mpe``: settings measured to learn on MPE (the CLI's default run is
+      ``preset("mpe", seeds=2, total_steps=30_000)``);
+    * ``matrix`` / ``differential``: the one-step games' experiments (their env included).
+
+    ``algo`` is taken from ``overrides`` (default: ``Config``'s).
+    """
+    algo = overrides.get("algo", Config.algo)
+    if algo not in ALGOS:
+        raise ConfigError(
+            f"config field 'algo' = {algo!r} is invalid: must be one of {', '.join(ALGOS)}"
+        )
+    if name in ("pymarl", "pymarl-parallel"):
+        values = pymarl_values(algo, parallel=name == "pymarl-parallel")
+    elif name == "mpe":
+        values = dict(MPE)
+    elif name == "matrix":
+        values = dict(MATRIX)
+    elif name == "differential":
+        values = dict(DIFFERENTIAL)
+    else:
+        raise ConfigError(f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}")
+    return Config.from_dict(values | overrides)
+
+
+def default_preset(env: str) -> str:
+    """The preset a run of ``env`` gets when none is named: ``pymarl`` for SMAC maps, ``mpe``
+    for MPE, the game's own for the one-step games."""
+    family = env.split(":", 1)[0]
+    if family == "smac":
+        return "pymarl"
+    if env == "games:matrix":
+        return "matrix"
+    if env == "games:differential":
+        return "differential"
+    return "mpe"
