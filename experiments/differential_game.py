@@ -23,29 +23,15 @@ import jax.numpy as jnp
 
 import envs
 from ignt_jax.algos.registry import make_algorithm
-from ignt_jax.config import Config
+from ignt_jax.config import Config, preset
 from ignt_jax.critic_fit import fit_joint_critic, sample_joint_actions
 from ignt_jax.loop import train_seeds
 from ignt_jax.rollout import to_env_actions
 
-DIFFERENTIAL_CONFIG = dict(
-    env="games:differential",
-    total_steps=8_000,
-    eval_interval=2_000,
-    n_envs=8,
-    buffer_size=500,
-    batch_size=32,
-    eval_episodes=1,
-    alpha_start=0.2,
-    alpha_finish=0.01,
-    alpha_anneal_steps=4_000,
-    target_update_interval=40,
-)
-
 
 def final_joint_actions(algo: str, seeds: int, **overrides) -> list[dict]:
     """Train with vmapped seeds; each seed's deterministic joint action, reward and basin."""
-    config = Config(algo=algo, seeds=seeds, **(DIFFERENTIAL_CONFIG | overrides))
+    config = preset("differential", algo=algo, seeds=seeds, **overrides)
     env = envs.make(config.env)
     carry, _ = train_seeds(config, env)
     algo_fns = make_algorithm(config, env)

@@ -16,30 +16,14 @@ import jax
 import numpy as np
 
 import envs
-from ignt_jax.config import ALGOS, Config
+from ignt_jax.config import ALGOS, Config, preset
 from ignt_jax.critic_fit import fit_joint_critic
 from ignt_jax.loop import train_seeds
-
-# One-step episodes: 8 per iteration, one update each; the temperature schedule shortened to
-# the budget. Value-based learners see uniformly random joint actions (epsilon stays 1), as in
-# the QTRAN paper; the actor-critics learn from their own policies.
-MATRIX_CONFIG = dict(
-    env="games:matrix",
-    total_steps=8_000,
-    eval_interval=2_000,
-    n_envs=8,
-    buffer_size=500,
-    batch_size=32,
-    eval_episodes=1,
-    epsilon_finish=1.0,  # value-based: uniform exploration throughout (the QTRAN paper's protocol)
-    alpha_anneal_steps=4_000,
-    target_update_interval=40,
-)
 
 
 def greedy_payoffs(algo: str, seeds: int, **overrides) -> list[float]:
     """Train ``algo`` with ``seeds`` vmapped seeds; ``->`` each seed's final greedy payoff."""
-    config = Config(algo=algo, seeds=seeds, **(MATRIX_CONFIG | overrides))
+    config = preset("matrix", algo=algo, seeds=seeds, **overrides)
     _, history = train_seeds(config)
     return [float(x) for x in np.asarray(history[-1]["eval_return"])]
 

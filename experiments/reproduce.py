@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ignt_jax.config import Config
+from ignt_jax.config import PRESETS, default_preset, preset
 from ignt_jax.plotting import plot_learning_curve
-from ignt_jax.train import DEFAULTS, run
+from ignt_jax.train import run
 
 MPE_TASKS = {
     "cooperative_navigation": ("mpe:cooperative_navigation", {}),
@@ -58,10 +58,6 @@ FIGURES = {
         ["qtran", "qtran_ignt"],
     ),
 }
-# MPE runs use the tuned short-run settings of the default CLI run; SMAC runs PyMARL's.
-MPE_SETTINGS = {
-    k: v for k, v in DEFAULTS.items() if k not in ("algo", "env", "seeds", "total_steps")
-}
 
 
 def final_summary(run_dir: Path, column: str) -> dict:
@@ -85,6 +81,11 @@ def main() -> None:
     parser.add_argument("--algos", help="comma-separated subset")
     parser.add_argument("--tasks", help="comma-separated subset")
     parser.add_argument("--out", default="runs/reproduce")
+    parser.add_argument(
+        "--preset",
+        choices=PRESETS,
+        help="the preset of every run (default: pymarl on SMAC maps, mpe on MPE)",
+    )
     args = parser.parse_args()
     tasks, algos = FIGURES[args.figure]
     algos = args.algos.split(",") if args.algos else algos
@@ -92,21 +93,17 @@ def main() -> None:
     summary: dict = {}
     for task in task_names:
         env, env_params = tasks[task]
-        settings = MPE_SETTINGS if env.startswith("mpe:") else {}
+        preset_name = args.preset or default_preset(env)
         merged = Path(args.out) / task / "all_metrics.csv"
         merged_rows = []
         for algo in algos:
-            config = Config(
-                **(
-                    settings
-                    | {
-                        "algo": algo,
-                        "env": env,
-                        "env_params": env_params,
-                        "seeds": args.seeds,
-                        "total_steps": int(args.total_steps),
-                    }
-                )
+            config = preset(
+                preset_name,
+                algo=algo,
+                env=env,
+                env_params=env_params,
+                seeds=args.seeds,
+                total_steps=int(args.total_steps),
             )
             run_dir = Path(args.out) / task / algo
             # An interrupted driver, started again, continues each run from its checkpoint and

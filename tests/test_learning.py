@@ -5,10 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from ignt_jax.config import Config
+from ignt_jax.config import preset
 from ignt_jax.loop import train_seeds
 from ignt_jax.rollout import run_episodes
-from ignt_jax.train import DEFAULTS
 
 
 def random_policy_return(env_name: str, episodes: int = 1024) -> float:
@@ -29,7 +28,9 @@ def test_default_run_improves_cooperative_navigation_over_random():
     """Measured: random policy -26.2 (1024 episodes, s.e. 0.25); the default vdn_ignt run
     (30k env steps, 2 seeds) ends at a mean greedy return of -22.0 (seeds -22.2 and -21.8; an
     earlier build -21.0). Threshold: random + 2.5."""
-    config = Config(**DEFAULTS)
+    config = preset(
+        "mpe", algo="vdn_ignt", env="mpe:cooperative_navigation", seeds=2, total_steps=30_000
+    )
     _, history = train_seeds(config)
     final = float(np.mean(history[-1]["eval_return"]))
     baseline = random_policy_return(config.env)
