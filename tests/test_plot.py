@@ -1,0 +1,120 @@
+"""Seed-aligned learning curves (``ignt_jax.plotting``) and ``python -m ignt_jax.plot``."""
+
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from ignt_jax.metrics import MetricsWriter, read_csv_rows
+from ignt_jax.plot import main
+from ignt_jax.plotting import (
+    align_seeds,
+    draw_panel,
+    plot_learning_curve,
+    run_groups,
+    seed_curves,
+)
+
+
+def smac_like_run(run_dir, algo="qmix", seeds=2, slope=1e-3):
+    """Seeds evaluated at different env steps (as SMAC's early episode ends make them):
+    seed s at steps 0, 1000 + 300 s, 2000 + 600 s, ...; return = slope * steps exactly;
+    win rate = the return / 10 (so both are straight lines in env steps)."""
+    w = MetricsWriter(run_dir)
+    for chunk in range(6):
+        for s in range(seeds):
+            steps = chunk * (1000 + 300 * s)
+            ret = slope * steps
+            w.write(
+                {
+                    "algo": algo,
+                    "seed": s,
+                    "chunk": chunk,
+                    "env_steps": steps,
+                    "eval_return": ret,
+                    "eval_win_rate": ret / 10,
+                }
+            )
+    (run_dir / "config.json").write_text(json.dumps({"algo": algo, "env": "smac:8m"}))
+    return run_dir
+
+
+def test_align_seeds_interpolates_onto_the_common_range():
+    curves = {
+        "0": (np.array([0.0, 10.0, 20.0]), np.array([0.0, 10.0, 20.0])),  # y = x
+        "1": (np.array([5.0, 15.0, 25.0]), np.array([10.0, 30.0, 50.0])),  # y = 2x
+    }
+    aligned = align_seeds(curves)
+    np.testing.assert_array_equal(aligned.grid, [5.0, 10.0, 15.0, 20.0])  # no extrapolation
+    np.testing.assert_allclose(aligned.values, [aligned.grid, 2 * aligned.grid])
+    np.testing.assert_allclose(aligned.mean, 1.5 * aligned.grid)
+    lo, hi = aligned.band("std")
+    np.testing.assert_allclose(hi - lo, aligned.grid)  # population std of (x, 2x) is x / 2
+    with pytest.raises(ValueError, match="do not overlap"):
+        align_seeds({"0": (np.array([0.0, 1.0]),) * 2, "1": (np.array([2.0, 3.0]),) * 2})
+
+
+def test_seed_curves_sort_skip_blanks_and_keep_the_last_duplicate():
+    rows = [
+        {"seed": "0", "env_steps": "20", "y": "2"},
+        {"seed": "0", "env_steps": "10", "y": "1"},
+        {"seed": "0", "env_steps": "20", "y": "5"},  # the same step written again
+        {"seed": "1", "env_steps": "10", "y": ""},
+    ]
+    curves = seed_curves(rows, "y")
+    assert list(curves) == ["0"]
+    np.testing.assert_array_equal(curves["0"][0], [10.0, 20.0])
+    np.testing.assert_array_equal(curves["0"][1], [1.0, 5.0])
+
+
+def test_seeds_at_different_steps_give_one_straight_mean_not_a_zigzag(tmp_path):
+    """The bug of grouping rows by env_steps: with every seed on y = slope * steps, the mean
+    must be the same straight line, drawn over the steps both seeds cover."""
+    from matplotlib.figure import Figure
+
+    rows = read_csv_rows(smac_like_run(tmp_path) / "metrics.csv")
+    ax = Figure().add_subplot()
+    draw_panel(ax, {"qmix": rows}, "eval_return")
+    mean = ax.lines[0]
+    xs, ys = np.asarray(mean.get_xdata()), np.asarray(mean.get_ydata())
+    np.testing.assert_allclose(ys, 1e-3 * xs)
+    assert xs.max() == 5000.0  # seed 0's last step; seed 1 goes on to 6500
+    assert mean.get_label() == "qmix (2 seeds)"
+    assert len(ax.lines) == 3  # the mean and one thin line per seed
+    assert ax.get_xlabel() == "environment steps"
+
+
+def test_learning_curve_adds_a_win_rate_panel_when_the_env_has_wins(tmp_path):
+    run = smac_like_run(tmp_path)
+    both = plot_learning_curve(run / "metrics.csv", tmp_path / "lc.png", title="run")
+    only = plot_learning_curve(run / "metrics.csv", tmp_path / "one.png", win_rate=False)
+    wide, narrow = Image.open(both).size, Image.open(only).size
+    assert wide[0] == 2 * narrow[0] and wide[1] == narrow[1]
+
+
+def test_cli_draws_several_runs_and_errors_in_one_line(tmp_path, capsys):
+    a = smac_like_run(tmp_path / "a", "qmix")
+    b = smac_like_run(tmp_path / "b", "qmix_ignt", slope=2e-3)
+    out = tmp_path / "fig.png"
+    assert main([str(a), str(b), "--out", str(out), "--metric", "eval_win_rate"]) == 0
+    assert Image.open(out).size[0] > 500
+    assert main([str(a), str(tmp_path / "missing"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: no metrics.csv in") and "\n" not in err
+
+
+def test_runs_of_one_algorithm_are_told_apart_and_random_is_in_the_legend(tmp_path):
+    from matplotlib.figure import Figure
+
+    a = smac_like_run(tmp_path / "lr_a")
+    b = smac_like_run(tmp_path / "lr_b")
+    c = smac_like_run(tmp_path / "other", "vdn")
+    groups = run_groups([a, b, c], "eval_return")
+    assert list(groups) == ["qmix (lr_a)", "qmix (lr_b)", "vdn"]
+    ax = Figure().add_subplot()
+    draw_panel(ax, groups, "eval_return", random=-1.0)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == [*(f"{g} (2 seeds)" for g in groups), "random policy (-1)"]
+    colors = {line.get_color() for line in ax.lines[::3][:3]}
+    assert len(colors) == 3  # one colour per run
