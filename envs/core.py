@@ -18,10 +18,21 @@ the largest size (``obs_dim``, ``n_actions`` or ``action_dim``), padded action e
 ignored, padded discrete actions are unavailable, and ``agent_observation_spaces`` /
 ``agent_action_spaces`` record each agent's true size.
 
-Out-of-range actions inside jit (the one rule, for every env): a discrete action outside
-``[0, n_i)`` for agent ``i`` is clipped into that range; a continuous action is clipped to its
-space's bounds by the env that consumes it. Shapes and dtypes are checked when traced, so a wrong
-shape or dtype is a ``ValueError``/``TypeError`` at the call, never silent broadcasting.
+Bad action values inside jit (the one rule, for every env, applied by :meth:`Env.step` before
+``step_env`` sees the actions):
+
+* a discrete action outside ``[0, n_i)`` for agent ``i`` is clipped into that range, in the
+  array's own integer dtype and only then cast to int32, so an int64 ``2**32`` becomes
+  ``n_i - 1``, never wraps to 0 (host arrays are clipped in numpy before JAX sees them);
+* a continuous action: NaN becomes 0, then every entry is clipped to its agent's box, so
+  ``±inf`` becomes the box's bound (and NaN the point of the box nearest 0); padded entries
+  are set to 0. What ``step_env`` receives is always finite and inside the boxes.
+
+Shapes and dtypes are checked when traced, so a wrong shape or dtype is a
+``ValueError``/``TypeError`` at the call, never silent broadcasting. The integer rule covers
+what ``step`` receives: an int64 host array passed through a caller's own ``jax.jit`` or
+``jax.vmap`` is converted to JAX's int32 (without x64) at that boundary, before ``step`` runs,
+so clip such input first or pass it to ``step`` directly.
 """
 
 from __future__ import annotations
@@ -61,6 +72,32 @@ class Box:
 
 
 Space = Discrete | Box
+
+
+def clip_discrete(actions: Array | np.ndarray, sizes: np.ndarray) -> Array:
+    """``[N]`` integer actions of any integer dtype ``-> [N]`` int32 in ``[0, sizes)``.
+
+    The clip runs in the input's own dtype (its bounds cast to it), numpy for host arrays
+    and jnp for JAX arrays, and only the clipped values are cast: casting first would wrap
+    an int64 ``2**32`` to 0 and a uint32 ``2**31`` to a negative number.
+    """
+    xp = jnp if isinstance(actions, jax.Array) else np
+    dtype = actions.dtype
+    top = np.array([min(int(k) - 1, int(np.iinfo(dtype).max)) for k in sizes], dtype)
+    return jnp.asarray(xp.clip(actions, dtype.type(0), top).astype(np.int32))
+
+
+def clip_continuous(actions: Array, low: np.ndarray, high: np.ndarray, sizes: np.ndarray) -> Array:
+    """``[N, D]`` float actions ``->`` finite actions inside each agent's box.
+
+    NaN -> 0, then clip to ``[low, high]`` (``[N, 1]`` each), so ``±inf`` -> the bound; the
+    entries past agent ``i``'s width ``sizes[i]`` (padding) -> 0.
+    """
+    # nan_to_num also maps ±inf to ±max float, which the clip then takes to a finite bound
+    finite = jnp.nan_to_num(actions, nan=0.0)
+    clipped = jnp.clip(finite, low.astype(finite.dtype), high.astype(finite.dtype))
+    valid = np.arange(actions.shape[-1])[None, :] < sizes[:, None]
+    return jnp.where(valid, clipped, jnp.zeros((), finite.dtype))
 
 
 class Env(abc.ABC):
@@ -116,6 +153,15 @@ class Env(abc.ABC):
         return max(s.shape[0] for s in self.agent_action_spaces)
 
     @property
+    def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(low [N, 1], high [N, 1])`` float32: each agent's continuous action box."""
+        if self.discrete:
+            raise AttributeError(f"{type(self).__name__} has discrete actions: no action box")
+        spaces = self.agent_action_spaces
+        low = np.array([[s.low] for s in spaces], np.float32)
+        return low, np.array([[s.high] for s in spaces], np.float32)
+
+    @property
     def action_sizes(self) -> np.ndarray:
         """Each agent's true action count (discrete) or action width (continuous): ``[N]``."""
         return np.array(
@@ -139,30 +185,27 @@ class Env(abc.ABC):
         return obs, next_state, jnp.asarray(reward, jnp.float32), done, info
 
     def check_actions(self, actions: Array) -> Array:
-        """Check shape and dtype (at trace time) and apply the out-of-range rule."""
-        actions = jnp.asarray(actions)
-        n = self.num_agents
+        """Check shape and dtype (at trace time) and apply the bad-value rule (module doc)."""
+        if not isinstance(actions, jax.Array):  # host input keeps its dtype until clipped
+            actions = np.asarray(actions)
+        n, name = self.num_agents, type(self).__name__
         if self.discrete:
             if actions.shape != (n,):
                 raise ValueError(
-                    f"{type(self).__name__}: discrete actions must have shape ({n},), "
-                    f"got {actions.shape}"
+                    f"{name}: discrete actions must have shape ({n},), got {actions.shape}"
                 )
-            if not jnp.issubdtype(actions.dtype, jnp.integer):
-                raise TypeError(
-                    f"{type(self).__name__}: discrete actions must be integers, got {actions.dtype}"
-                )
-            return jnp.clip(actions.astype(jnp.int32), 0, jnp.asarray(self.action_sizes) - 1)
+            if not np.issubdtype(actions.dtype, np.integer):
+                raise TypeError(f"{name}: discrete actions must be integers, got {actions.dtype}")
+            return clip_discrete(actions, self.action_sizes)
         if actions.shape != (n, self.action_dim):
             raise ValueError(
-                f"{type(self).__name__}: continuous actions must have shape "
-                f"({n}, {self.action_dim}), got {actions.shape}"
+                f"{name}: continuous actions must have shape ({n}, {self.action_dim}), "
+                f"got {actions.shape}"
             )
-        if not jnp.issubdtype(actions.dtype, jnp.floating):
-            raise TypeError(
-                f"{type(self).__name__}: continuous actions must be floats, got {actions.dtype}"
-            )
-        return actions
+        if not np.issubdtype(actions.dtype, np.floating):
+            raise TypeError(f"{name}: continuous actions must be floats, got {actions.dtype}")
+        low, high = self.action_bounds
+        return clip_continuous(jnp.asarray(actions), low, high, self.action_sizes)
 
     @abc.abstractmethod
     def reset_env(self, key: Array) -> tuple[Array, Any]: ...
@@ -190,8 +233,7 @@ class Env(abc.ABC):
         if self.discrete:
             logits = jnp.where(self.avail_actions(state), 0.0, -jnp.inf)
             return jax.random.categorical(key, logits, axis=-1).astype(jnp.int32)
-        lows = jnp.array([s.low for s in self.agent_action_spaces], jnp.float32)[:, None]
-        highs = jnp.array([s.high for s in self.agent_action_spaces], jnp.float32)[:, None]
+        lows, highs = self.action_bounds
         u = jax.random.uniform(key, (self.num_agents, self.action_dim))
         valid = jnp.arange(self.action_dim)[None, :] < jnp.asarray(self.action_sizes)[:, None]
         return jnp.where(valid, lows + (highs - lows) * u, 0.0)

@@ -170,6 +170,105 @@ def test_out_of_range_discrete_actions_are_clipped():
     assert int(s2.last_action) == 0 and int(s2.pos) == -1
 
 
+@pytest.mark.parametrize(
+    "actions",
+    [
+        np.array([2**32], np.int64),  # wraps to 0 if cast to int32 before the clip
+        np.array([2**32 + 1], np.int64),  # wraps to 1
+        np.array([2**64 - 1], np.uint64),
+        np.array([2**31], np.uint32),  # a negative int32 if cast first
+        jnp.array([2**31], jnp.uint32),
+        np.array([127], np.int8),
+        [2**40],  # a Python list: numpy makes it int64
+    ],
+    ids=lambda a: f"{type(a).__name__}-{np.asarray(a).dtype}:{np.asarray(a)[0]}",
+)
+def test_huge_integer_actions_clip_to_the_top_action_whatever_the_dtype(actions):
+    env = Walk()
+    _, s = env.reset(jax.random.PRNGKey(0))
+    _, s1, _, _, _ = env.step(jax.random.PRNGKey(0), s, actions)
+    top = env.agent_action_spaces[0].n - 1
+    assert int(s1.last_action) == top and int(s1.pos) == top - 1
+
+
+@pytest.mark.parametrize("dtype", [np.int64, np.int16, np.int8])
+def test_very_negative_integer_actions_clip_to_action_0(dtype):
+    env = Walk()
+    _, s = env.reset(jax.random.PRNGKey(0))
+    low = np.iinfo(dtype).min  # int64's is 0 modulo 2**32: action 0 by luck if wrapped
+    for a in (low, low + 2, -1):
+        _, s1, _, _, _ = env.step(jax.random.PRNGKey(0), s, np.array([a], dtype))
+        assert int(s1.last_action) == 0
+
+
+@struct.dataclass
+class SlideState:
+    received: jax.Array  # the actions step_env was given
+    time: jax.Array
+
+
+class Slide(Env):
+    """Two agents with boxes ``[-1, 2]^2`` and ``[0.5, 1]^1`` (padded to width 2); ``step_env``
+    records the actions it receives and returns them as the observation."""
+
+    num_agents = 2
+    max_steps = 5
+    agent_observation_spaces = (Box(-np.inf, np.inf, (2,)),) * 2
+    agent_action_spaces = (Box(-1.0, 2.0, (2,)), Box(0.5, 1.0, (1,)))
+    state_dim = 4
+
+    def reset_env(self, key):
+        s = SlideState(received=jnp.zeros((2, 2)), time=jnp.zeros((), jnp.int32))
+        return s.received, s
+
+    def step_env(self, key, state, actions):
+        s = SlideState(received=actions, time=state.time + 1)
+        return actions, s, jnp.sum(actions), jnp.bool_(False), {"agent_rewards": actions[:, 0]}
+
+    def global_state(self, state):
+        return state.received.reshape(-1)
+
+
+def test_non_finite_continuous_actions_follow_one_rule():
+    """NaN -> 0 then into the box; +-inf -> the box's bound; out of the box -> clipped;
+    padding -> 0: what ``step_env`` receives is finite and inside each agent's box."""
+    env = Slide()
+    _, s = env.reset(jax.random.PRNGKey(0))
+    nan, inf = np.nan, np.inf
+    sent = np.array([[nan, inf], [nan, nan]], np.float32)  # agent 1's 2nd entry is padding
+    # agent 0's box holds 0; agent 1's [0.5, 1] does not: its NaN goes to the nearest point
+    expected = np.array([[0.0, 2.0], [0.5, 0.0]], np.float32)
+    for step in (env.step, jax.jit(env.step)):
+        obs, s1, reward, _, _ = step(jax.random.PRNGKey(0), s, sent)
+        np.testing.assert_array_equal(s1.received, expected)
+        np.testing.assert_array_equal(obs, expected)
+        assert float(reward) == float(expected.sum())
+    sent = np.array([[-inf, 7.5], [-inf, inf]], np.float64)  # float64 host input too
+    _, s1, _, _, _ = env.step(jax.random.PRNGKey(0), s, sent)
+    np.testing.assert_array_equal(s1.received, [[-1.0, 2.0], [0.5, 0.0]])
+    inside = np.array([[-0.25, 1.5], [0.75, 0.0]], np.float32)  # finite, in range: unchanged
+    _, s1, _, _, _ = env.step(jax.random.PRNGKey(0), s, inside)
+    np.testing.assert_array_equal(s1.received, inside)
+
+
+def test_mpe_non_finite_continuous_actions_step_as_their_rule_image():
+    """MPE (continuous, boxes [0, 1]): a NaN action steps exactly as 0 and +-inf as the
+    bounds, so observations stay finite (they went NaN before the rule)."""
+    env = envs.make("mpe:simple_spread", continuous_actions=True)
+    _, s = env.reset(jax.random.PRNGKey(2))
+    step = jax.jit(env.step)
+    key = jax.random.PRNGKey(3)
+    shape = (env.num_agents, env.action_dim)
+    col = np.arange(env.action_dim)[None, :]
+    sent = np.where(col % 3 == 0, np.nan, np.where(col % 3 == 1, np.inf, -np.inf))
+    image = np.where(col % 3 == 1, 1.0, 0.0)  # NaN -> 0, +inf -> 1, -inf -> 0
+    got = step(key, s, np.broadcast_to(sent, shape).astype(np.float32))
+    want = step(key, s, np.broadcast_to(image, shape).astype(np.float32))
+    assert np.all(np.isfinite(np.asarray(got[0])))
+    for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
 def test_wrong_action_shape_or_dtype_is_an_error():
     env = Walk()
     _, s = env.reset(jax.random.PRNGKey(0))
@@ -177,6 +276,14 @@ def test_wrong_action_shape_or_dtype_is_an_error():
         env.step(jax.random.PRNGKey(0), s, jnp.array([1, 1]))
     with pytest.raises(TypeError):
         env.step(jax.random.PRNGKey(0), s, jnp.array([1.0]))
+    with pytest.raises(TypeError):
+        env.step(jax.random.PRNGKey(0), s, np.array([True]))
+    env = Slide()
+    _, s = env.reset(jax.random.PRNGKey(0))
+    with pytest.raises(TypeError):
+        env.step(jax.random.PRNGKey(0), s, np.zeros((2, 2), np.int32))
+    with pytest.raises(ValueError):
+        env.step(jax.random.PRNGKey(0), s, np.zeros((2, 1), np.float32))
 
 
 def test_auto_reset_returns_final_obs_and_resets():
