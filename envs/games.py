@@ -87,6 +87,31 @@ def matrix_payoff(payoff: Array, actions: Array) -> Array:
     return payoff[a0, a1]
 
 
+def payoff_table(payoff) -> np.ndarray:
+    """``payoff`` (rows of numbers) ``-> [n1, n2]`` float64, or a one-line ``ValueError``
+    naming the first problem (not a table, rows of unequal length, an entry that is not a
+    finite number), raised before numpy or jax see a ragged or mixed list."""
+    prefix = "MatrixGame: payoff must be a non-empty 2-D table of finite numbers"
+    if isinstance(payoff, str | bytes) or not isinstance(payoff, Sequence | np.ndarray):
+        raise ValueError(f"{prefix}, got {type(payoff).__name__} {payoff!r}")
+    rows = list(payoff)
+    for i, row in enumerate(rows):
+        if isinstance(row, str | bytes) or not isinstance(row, Sequence | np.ndarray):
+            raise ValueError(f"{prefix}: row {i} is {type(row).__name__} {row!r}, not a row")
+        if len(row) != len(rows[0]):
+            raise ValueError(
+                f"{prefix}: rows of equal length; row 0 has {len(rows[0])} entries, "
+                f"row {i} has {len(row)}"
+            )
+    try:
+        table = np.array(rows, np.float64)
+    except (TypeError, ValueError) as err:  # an entry that is not a number
+        raise ValueError(f"{prefix}: {err}") from None
+    if table.ndim != 2 or table.size == 0 or not np.all(np.isfinite(table)):
+        raise ValueError(f"{prefix}, got {payoff!r}")
+    return table
+
+
 class MatrixGame(_OneStepGame):
     """QTRAN's one-step matrix game: agent 0 picks the row, agent 1 the column.
 
@@ -96,9 +121,7 @@ class MatrixGame(_OneStepGame):
     """
 
     def __init__(self, payoff: Sequence[Sequence[float]] | None = None):
-        table = np.asarray(QTRAN_PAYOFF if payoff is None else payoff, np.float64)
-        if table.ndim != 2 or table.size == 0 or not np.all(np.isfinite(table)):
-            raise ValueError(f"MatrixGame: payoff must be a finite 2-D table, got {payoff!r}")
+        table = payoff_table(QTRAN_PAYOFF if payoff is None else payoff)
         self.payoff = tuple(tuple(float(x) for x in row) for row in table)
         self.optimum = float(table.max())
         self.optimal_actions = tuple(int(i) for i in np.unravel_index(table.argmax(), table.shape))

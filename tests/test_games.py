@@ -124,3 +124,46 @@ def test_registry_jit_vmap():
     )
     assert bool(done) and int(state.time) == 0 and info["final_obs"].shape == (2, 1)
     assert info["final_avail_actions"].shape == (2, 1)  # continuous: all-True [N, 1]
+
+
+@pytest.mark.parametrize(
+    ("payoff", "says"),
+    [
+        ([[1.0, 2.0], [3.0]], "row 0 has 2 entries, row 1 has 1"),
+        ([[1.0], [2.0, 3.0, 4.0]], "row 1 has 3"),
+        ([[1.0, 2.0], 3.0], "row 1 is float"),
+        ([[1.0, "a"], [2.0, 3.0]], "could not convert"),
+        ([[1.0, [2.0]], [3.0, 4.0]], "inhomogeneous"),
+        ("ab", "got str"),
+        ([[1.0, 2.0], [3.0, np.inf]], "finite"),
+        ([[]], "non-empty"),
+    ],
+)
+def test_matrix_bad_payoff_is_a_one_line_error_at_construction(payoff, says):
+    with pytest.raises(ValueError, match="payoff") as err:
+        envs.make("games:matrix", payoff=payoff)
+    message = str(err.value)
+    assert says in message and "\n" not in message
+    # raised by the check itself, not a numpy error chained under it
+    assert err.value.__cause__ is None
+    assert err.value.__context__ is None or err.value.__suppress_context__
+
+
+def test_differential_non_finite_actions_follow_the_env_rule():
+    """NaN -> 0 (inside [-10, 10]) and +-inf -> the bounds: the reward is the closed form at
+    the image, computed here in numpy."""
+    env = DifferentialGame()
+    _, state = env.reset(jax.random.key(0))
+
+    def closed_form(u1: float, u2: float) -> float:
+        u = np.array([u1, u2])
+        g = 10.0 * np.exp(-np.sum((u - 5.0) ** 2) / 2.0)
+        loc = 5.0 * np.exp(-np.sum((u + 5.0) ** 2) / (2.0 * 4.0**2))
+        return float(max(g, loc))
+
+    cases = [((np.nan, np.nan), (0.0, 0.0)), ((np.inf, -np.inf), (10.0, -10.0))]
+    cases.append(((np.nan, np.inf), (0.0, 10.0)))
+    for sent, image in cases:
+        _, _, reward, _, _ = env.step(jax.random.key(1), state, np.array(sent)[:, None])
+        assert np.isfinite(float(reward))
+        assert float(reward) == pytest.approx(closed_form(*image), rel=1e-5, abs=1e-30)
