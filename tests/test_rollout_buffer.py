@@ -139,3 +139,16 @@ def test_targets_do_not_bootstrap_across_termination(terminate_at, expect_bootst
         last = int(np.sum(tm.mask)) - 1
         expected = 1.0 + (0.9 * 5.0 if expect_bootstrap else 0.0)
         np.testing.assert_allclose(y[last, 0], expected, rtol=1e-6)
+
+
+def test_time_outs_terminal_marks_every_episode_end():
+    """``timeout_terminal``: the last real step of each episode is terminal (SMAC with
+    continuing_episode=False and PyMARL's runner), a terminated episode stays as it was."""
+    from ignt_jax.buffer import time_outs_terminal
+
+    mask = jnp.array([[1, 1, 1, 1], [1, 1, 0, 0]], bool)
+    terminated = jnp.array([[0, 0, 0, 0], [0, 1, 0, 0]], bool)
+    ep = rollout(CountdownEnv(), n_envs=2)
+    ep = ep.replace(mask=mask, terminated=terminated)
+    out = time_outs_terminal(ep)
+    np.testing.assert_array_equal(out.terminated, [[0, 0, 0, 1], [0, 1, 0, 0]])
