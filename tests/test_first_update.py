@@ -18,11 +18,11 @@ from ignt_jax.algos.common import make_optimizer
 from ignt_jax.algos.mixing import make_joint_mixer
 from ignt_jax.algos.value import make_value, value_loss
 from ignt_jax.buffer import Episode, time_major
-from ignt_jax.networks import RecurrentAgent
 from ignt_jax.config import preset
+from ignt_jax.networks import RecurrentAgent
 from tests import reference_numpy as ref
 
-B, T, N, A, O, S = 2, 3, 2, 3, 3, 4
+B, T, N, A, OBS, S = 2, 3, 2, 3, 3, 4
 
 
 def tiny_batch() -> dict:
@@ -37,7 +37,7 @@ def tiny_batch() -> dict:
     filled = np.array([[1, 1, 0], [1, 1, 1]], np.float64)
     terminated = np.array([[0, 1, 0], [0, 0, 0]], np.float64)
     return {
-        "obs": rng.standard_normal((B, T + 1, N, O)),
+        "obs": rng.standard_normal((B, T + 1, N, OBS)),
         "state": rng.standard_normal((B, T + 1, S)),
         "avail": avail,
         "actions": actions,
@@ -63,7 +63,7 @@ def as_episode(batch: dict) -> Episode:
     )
 
 
-ENV = SimpleNamespace(discrete=True, num_agents=N, n_actions=A, obs_dim=O, state_dim=S)
+ENV = SimpleNamespace(discrete=True, num_agents=N, n_actions=A, obs_dim=OBS, state_dim=S)
 
 
 @pytest.mark.parametrize("algo", ["vdn", "qmix", "qtran"])

@@ -34,14 +34,14 @@ _EPS = [
     ("target_update_interval", "target_update_interval", 200, ":14"),
 ]
 ALG_YAML = {
-    "qmix": _EPS
-    + [
+    "qmix": [
+        *_EPS,
         ("mixing_embed_dim", "mixing_embed_dim", 32, "qmix.yaml:21"),
         ("hypernet_embed", "hypernet_embed", 64, "qmix.yaml:23"),
     ],
     "vdn": _EPS,
-    "qtran": _EPS
-    + [
+    "qtran": [
+        *_EPS,
         ("qtran_hidden", "mixing_embed_dim", 64, "qtran.yaml:21"),
         ("qtran_opt_coef", "opt_loss", 1, "qtran.yaml:24"),
         ("qtran_nopt_coef", "nopt_min_loss", 0.1, "qtran.yaml:25"),
