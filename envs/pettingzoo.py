@@ -7,10 +7,23 @@ arrays (continuous), padded back into our layout. Every agent terminates or trun
 together (our envs end episodes for the whole team), after which ``agents`` is empty.
 ``infos[agent]["action_mask"]`` is the agent's ``avail_actions`` row (discrete envs);
 ``state()`` is the env's ``global_state``.
+
+Actions are checked on the host against the agents' spaces, as MPE2 wraps its envs (mpe2
+1.1.1 ``mpe2/_mpe_utils/simple_env.py`` lines 28-31: PettingZoo's
+``AssertOutOfBoundsWrapper`` for discrete actions, ``ClipOutOfBoundsWrapper`` for continuous
+ones), with a ``ValueError`` naming the agent, the action and the space, not an assertion:
+
+* discrete: the action must be in the ``Discrete`` space (``space.contains``): ``99``, ``-1``,
+  ``2.7`` or ``"1"`` for ``Discrete(5)`` raise, nothing is coerced;
+* continuous: a wrong shape, a non-numeric array or any NaN raises; finite or infinite values
+  outside the box are clipped to it with a warning (PettingZoo 1.28
+  ``pettingzoo/utils/wrappers/clip_out_of_bounds.py`` lines 103-115, ``_clip_action``);
+* an action for an agent that is not live, or a missing one, raises.
 """
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, ClassVar
 
 import gymnasium
@@ -27,6 +40,37 @@ def _gym_space(space) -> gymnasium.Space:
     return gymnasium.spaces.Box(
         low=np.float32(space.low), high=np.float32(space.high), shape=space.shape, dtype=np.float32
     )
+
+
+def check_discrete(agent: str, action: Any, space: gymnasium.spaces.Discrete) -> int:
+    """``action`` as an int if ``space`` contains it, else a ``ValueError``."""
+    if not space.contains(action):
+        raise ValueError(
+            f"action {action!r} ({type(action).__name__}) for {agent!r} is not in its action "
+            f"space {space}: give an integer in [0, {space.n})"
+        )
+    return int(action)
+
+
+def check_box(agent: str, action: Any, space: gymnasium.spaces.Box) -> np.ndarray:
+    """``action`` as a float32 array of ``space``'s shape, clipped into the box (with a
+    warning); a wrong shape, a non-numeric array or a NaN is a ``ValueError``."""
+    arr = np.asarray(action)
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise ValueError(f"action for {agent!r} must be numeric, got {arr.dtype} {action!r}")
+    if arr.shape != space.shape:
+        raise ValueError(
+            f"action for {agent!r} must have shape {space.shape} ({space}), got {arr.shape}"
+        )
+    arr = arr.astype(np.float32)
+    if np.isnan(arr).any():
+        raise ValueError(f"action for {agent!r} contains NaN: {action!r}")
+    if not space.contains(arr):
+        warnings.warn(
+            f"action for {agent!r} is outside {space}: clipped to it", RuntimeWarning, stacklevel=4
+        )
+        arr = np.clip(arr, space.low, space.high)
+    return arr
 
 
 class ParallelEnvAdapter(ParallelEnv):
@@ -84,12 +128,19 @@ class ParallelEnvAdapter(ParallelEnv):
         return self._obs_dict(obs), self._infos()
 
     def _actions_array(self, actions: dict[str, Any]) -> np.ndarray:
+        """Check every agent's action against its space (module doc), then pad into ours."""
         env = self.env
         if env.discrete:
-            return np.array([int(actions[a]) for a in self.possible_agents], np.int32)
+            return np.array(
+                [
+                    check_discrete(a, actions[a], self.action_spaces[a])
+                    for a in self.possible_agents
+                ],
+                np.int32,
+            )
         out = np.zeros((env.num_agents, env.action_dim), np.float32)
         for i, a in enumerate(self.possible_agents):
-            act = np.asarray(actions[a], np.float32).reshape(-1)
+            act = check_box(a, actions[a], self.action_spaces[a]).reshape(-1)
             out[i, : act.shape[0]] = act
         return out
 
@@ -99,6 +150,9 @@ class ParallelEnvAdapter(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"missing actions for {missing}")
+        unknown = [a for a in actions if a not in self.agents]
+        if unknown:
+            raise ValueError(f"actions for agents that are not live: {unknown}")
         obs, self._state, _, _, info = self._step(
             self._next_key(), self._state, self._actions_array(actions)
         )

@@ -49,3 +49,81 @@ def test_same_seed_same_episode():
     ob, _ = b.reset(seed=7)
     for agent in a.possible_agents:
         np.testing.assert_array_equal(oa[agent], ob[agent])
+
+
+def _first_step(pz: ParallelEnvAdapter, actions: dict) -> dict:
+    pz.reset(seed=5)
+    return pz.step(actions)[0]
+
+
+@pytest.mark.parametrize("bad", [99, 5, -1, 2.7, 2.0, "1", None, np.array([1]), np.float32(1)])
+def test_discrete_actions_outside_the_space_raise(bad):
+    """Discrete(5): anything ``Discrete(5).contains`` refuses raises, naming the agent; the
+    episode does not advance, so the next valid step is the same as a fresh one."""
+    env = envs.make("mpe:simple_spread")
+    pz = ParallelEnvAdapter(env, seed=0)
+    pz.reset(seed=5)
+    first = pz.possible_agents[0]
+    assert pz.action_space(first).n == 5
+    good = dict.fromkeys(pz.possible_agents, 1)
+    with pytest.raises(ValueError, match=f"{first}.*not in its action space"):
+        pz.step({**good, first: bad})
+    fresh = _first_step(ParallelEnvAdapter(env, seed=0), good)
+    for agent, obs in pz.step(good)[0].items():
+        np.testing.assert_array_equal(obs, fresh[agent])
+
+
+def test_discrete_integer_types_in_range_are_accepted():
+    env = envs.make("mpe:simple_spread")
+    want = _first_step(ParallelEnvAdapter(env, seed=0), dict.fromkeys(env.agent_names, 3))
+    for three in (np.int64(3), np.int32(3), np.array(3)):
+        pz = ParallelEnvAdapter(env, seed=0)
+        got = _first_step(pz, dict.fromkeys(pz.possible_agents, three))
+        for agent in want:
+            np.testing.assert_array_equal(got[agent], want[agent])
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.zeros(4),
+        np.zeros((1, 5)),
+        np.full(5, np.nan),
+        np.array([0.5, np.nan, 0, 0, 0]),
+        np.array(["a"] * 5),
+        "abcde",
+        [0.1] * 6,
+    ],
+    ids=["short", "2-D", "all-nan", "one-nan", "strings", "str", "long-list"],
+)
+def test_box_actions_of_wrong_shape_type_or_nan_raise(bad):
+    env = envs.make("mpe:simple_spread", continuous_actions=True)
+    pz = ParallelEnvAdapter(env, seed=0)
+    pz.reset(seed=5)
+    first = pz.possible_agents[0]
+    assert pz.action_space(first).shape == (5,)
+    good = {a: np.full(5, 0.5, np.float32) for a in pz.possible_agents}
+    with pytest.raises(ValueError, match=first):
+        pz.step({**good, first: bad})
+
+
+def test_box_actions_outside_the_box_are_clipped_with_a_warning():
+    """As MPE2's ClipOutOfBoundsWrapper: out of [0, 1] (finite or inf) acts as its clip."""
+    env = envs.make("mpe:simple_spread", continuous_actions=True)
+    agents = env.agent_names
+    wild = np.array([2.0, -1.0, np.inf, -np.inf, 0.25])
+    clipped = np.array([1.0, 0.0, 1.0, 0.0, 0.25], np.float32)
+    pz = ParallelEnvAdapter(env, seed=0)
+    with pytest.warns(RuntimeWarning, match="clipped"):
+        got = _first_step(pz, dict.fromkeys(agents, wild))
+    want = _first_step(ParallelEnvAdapter(env, seed=0), dict.fromkeys(agents, clipped))
+    for agent in agents:
+        np.testing.assert_array_equal(got[agent], want[agent])
+
+
+def test_actions_for_unknown_agents_raise():
+    env = envs.make("mpe:simple_spread")
+    pz = ParallelEnvAdapter(env, seed=0)
+    pz.reset(seed=5)
+    with pytest.raises(ValueError, match="not live"):
+        pz.step({**dict.fromkeys(pz.possible_agents, 0), "agent_99": 0})
