@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from ignt_jax.targets import one_step_targets, td_lambda_targets
+from tests.release_formulas import release_td_lambda
 
 GAMMA = 0.9
 # column 0: an episode of 3 steps that terminates at t=2, then one padded step;
@@ -80,3 +81,22 @@ def test_jit_vmap_and_extra_dims():
     np.testing.assert_allclose(out3[..., 2], EXPECTED[0.8], rtol=1e-5)
     with pytest.raises(ValueError, match="shape"):
         td_lambda_targets(REWARDS, TERM, MASK[:3], NEXT_V, GAMMA, 0.8)
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.8, 1.0])
+def test_release_recursion_on_real_steps(lam):
+    """On every real step, the reference's λ-return (the FOP release's target, TD(λ) with λ 0.8,
+    ``src/config/algs/fop.yaml`` line 17) equals ours: episodes that terminate early (padding
+    after), at the last step, or run to the time limit unterminated (the reference's
+    truncations are full length; it bootstraps there from ``Q(s_T)``)."""
+    rng = np.random.default_rng(3)
+    steps = 5
+    lengths, ends = np.array([2, 5, 5]), np.array([True, True, False])  # B = 3
+    mask = np.arange(steps)[None] < lengths[:, None]
+    term = np.zeros((3, steps))
+    term[np.arange(3)[ends], lengths[ends] - 1] = 1.0
+    rewards = rng.normal(size=(3, steps)) * mask
+    q = rng.normal(size=(3, steps + 1))  # Q(s_0), ..., Q(s_T)
+    want = release_td_lambda(rewards, term, mask.astype(float), q, GAMMA, lam)
+    got = td_lambda_targets(rewards.T, term.T, mask.T, q[:, 1:].T, GAMMA, lam).T
+    np.testing.assert_allclose(np.asarray(got)[mask], want[mask], rtol=1e-5)
