@@ -22,7 +22,10 @@ Simplifications of SC2 (all deliberate; SMAC_REFERENCE.md has the facts):
   apart by half their overlap each tick, measured at the start of the tick (no RVO or
   steering, no SC2 unit pushing).
 * Combat: all hits of a volley land on the tick the weapon fires (no damage point, projectile
-  flight, zealot second-blade delay or beam sweep); cooldowns get SC2's random delay;
+  flight, zealot second-blade delay or beam sweep); a weapon's cooldown counts down once per
+  tick and it fires on the tick the cooldown runs out (every ceil(16 c) ticks for a
+  cooldown of c game-s, as SC2 counts it per loop), and each new cooldown gets SC2's
+  random delay;
   attacks are edge-to-edge ranges; a unit chases its target until in range; an attack
   order on a unit its weapon cannot hit (marauder on a medivac) leaves it standing, as
   SC2 rejects that order. Damage: base +
