@@ -43,6 +43,8 @@ _CKPT_RE = re.compile(r"^ckpt_(\d{9,})\.msgpack$")
 _SCALARS = (bool, int, float, complex, np.generic)
 
 PyTree = Any
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)  # read once: umask can only be read by setting it
 
 
 class CheckpointError(ValueError):
@@ -100,6 +102,7 @@ def atomic_write(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` so readers see either the old file or the whole new one."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_UMASK)  # as open() would create it (mkstemp makes it 0600)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()

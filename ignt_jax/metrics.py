@@ -49,6 +49,43 @@ def read_csv_rows(path: str | os.PathLike[str]) -> list[dict[str, str]]:
         return [dict(zip(header, r)) for r in reader if len(r) == len(header)]
 
 
+def read_jsonl_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """All complete rows of a metrics JSONL file (torn or garbled lines are skipped)."""
+    rows = []
+    with open(path, errors="replace") as f:
+        for line in f:
+            try:
+                row = json.loads(line)
+            except (json.JSONDecodeError, RecursionError):
+                continue
+            if isinstance(row, dict):
+                rows.append(row)
+    return rows
+
+
+def _parse_cell(text: str) -> Any:
+    """A CSV cell back as the Python value it was written from (int, float, else the text)."""
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _typed_csv_rows(path: Path, step_key: str) -> tuple[list[str] | None, list[dict[str, Any]]]:
+    """``(header, rows)`` of a metrics CSV with cells parsed back to numbers; ``(None, [])``
+    when the file is missing or its header is torn (it lacks ``step_key``)."""
+    if not path.exists():
+        return None, []
+    with open(path, newline="", errors="replace") as f:
+        header = next(csv.reader(f), None)
+    if not header or step_key not in header:
+        return None, []
+    rows = [{k: _parse_cell(v) for k, v in r.items() if v != ""} for r in read_csv_rows(path)]
+    return header, rows
+
+
 class MetricsWriter:
     """Appends metric rows to ``run_dir/metrics.csv`` and ``run_dir/metrics.jsonl``.
 
@@ -104,6 +141,37 @@ class MetricsWriter:
             f.write(lines)
             f.flush()
         self.columns = columns
+
+    def restore_to(self, step: int | float) -> list[str]:
+        """Make both files hold exactly the rows whose ``step_key`` is at most ``step`` (the
+        checkpoint a run resumes from), rebuilding either file from the other where it is
+        missing, has a torn header, or holds fewer of those rows ``-> notes on what was
+        rebuilt``. Both files are rewritten atomically."""
+        header, csv_rows = _typed_csv_rows(self.csv_path, self.step_key)
+        json_rows = read_jsonl_rows(self.jsonl_path) if self.jsonl_path.exists() else []
+        csv_rows = [r for r in csv_rows if not _beyond(r.get(self.step_key), step)]
+        json_rows = [r for r in json_rows if not _beyond(r.get(self.step_key), step)]
+        rows = json_rows if len(json_rows) >= len(csv_rows) else csv_rows
+        notes = []
+        if len(csv_rows) < len(rows):
+            notes.append(f"{CSV_NAME} rebuilt from {JSONL_NAME} ({len(rows)} rows)")
+        if len(json_rows) < len(rows):
+            notes.append(f"{JSONL_NAME} rebuilt from {CSV_NAME} ({len(rows)} rows)")
+        keys = list(dict.fromkeys(k for r in rows for k in r))
+        columns = header if header and set(keys) <= set(header) else keys
+        if not rows:
+            self.csv_path.unlink(missing_ok=True)
+            self.jsonl_path.unlink(missing_ok=True)
+            self.columns = None
+            return notes
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=columns, restval="", lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+        _atomic_write_text(self.csv_path, buf.getvalue())
+        _atomic_write_text(self.jsonl_path, "".join(json.dumps(r) + "\n" for r in rows))
+        self.columns = columns
+        return notes
 
     def truncate_after(self, env_steps: int | float) -> int:
         """Drop rows whose ``step_key`` exceeds ``env_steps`` (e.g. beyond the checkpoint that

@@ -1,0 +1,113 @@
+"""The resumable training state on disk: a compact checkpoint of the seeds' ``TrainCarry``.
+
+A checkpoint is the whole vmapped carry (``[S, ...]`` leaves) except the replay buffer's
+unfilled slots: only the first ``max(buffer.size)`` episodes of every seed's ``[S, capacity,
+...]`` buffer are written (the slots at and after ``size`` have never been written since
+``buffer_init`` zeroed them, and every seed of a sweep fills at the same rate). Restoring pads
+them back with the target's zeros, so a resumed run continues bit for bit.
+
+:func:`restore_latest` tries the checkpoints newest first and falls back past any that fails
+verification or belongs to another configuration, moving each bad one aside as
+``<name>.bad`` and saying why.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+
+from ignt_jax.checkpoint import (
+    CheckpointError,
+    list_checkpoints,
+    load_metadata,
+    restore_checkpoint,
+    save_checkpoint,
+)
+from ignt_jax.loop import TrainCarry
+
+
+def _with_buffer_slots(carry: TrainCarry, filled: int) -> TrainCarry:
+    """``carry`` with every buffer leaf cut to its first ``filled`` slots (axis 1)."""
+    data = jax.tree.map(lambda x: x[:, :filled], carry.buffer.data)
+    return carry.replace(buffer=carry.buffer.replace(data=data))
+
+
+def save_train_state(
+    directory: str | os.PathLike[str], chunk: int, carry: TrainCarry, metadata: dict[str, Any]
+) -> Path:
+    """Write ``carry`` as the checkpoint of ``chunk``, its buffer cut to the filled slots; the
+    latest checkpoint alone is kept."""
+    filled = int(np.max(jax.device_get(carry.buffer.size)))
+    compact = _with_buffer_slots(carry, filled)
+    return save_checkpoint(directory, chunk, compact, {**metadata, "buffer_filled": filled})
+
+
+def restore_train_state(path: str | os.PathLike[str], target: TrainCarry) -> TrainCarry:
+    """The carry saved at ``path``, its buffer padded back to ``target``'s capacity with
+    ``target``'s (empty) slots. ``target`` is a freshly initialised carry of the same config."""
+    capacity = target.buffer.data.reward.shape[1]  # [S, capacity]: a vmapped buffer
+    filled = load_metadata(path).get("buffer_filled", capacity)
+    if not isinstance(filled, int) or not 0 <= filled <= capacity:
+        raise CheckpointError(
+            f"checkpoint {Path(path).name}: buffer_filled {filled!r} is not in [0, {capacity}]"
+        )
+    restored = restore_checkpoint(path, _with_buffer_slots(target, filled))
+    data = jax.tree.map(
+        lambda full, part: full.at[:, :filled].set(part),
+        target.buffer.data,
+        restored.buffer.data,
+    )
+    return restored.replace(buffer=restored.buffer.replace(data=data))
+
+
+class Restored(NamedTuple):
+    chunk: int
+    carry: TrainCarry
+    skipped: list[str]  # "<file>: <why>" for each newer checkpoint passed over
+
+
+def restore_latest(
+    directory: str | os.PathLike[str],
+    target: TrainCarry,
+    differences: Callable[[dict[str, Any]], list[str]],
+) -> Restored | None:
+    """The newest checkpoint in ``directory`` that verifies and whose saved config has no
+    ``differences`` (a function of the saved config dict), or None when there is none.
+
+    A newer one that fails is moved aside (``.bad``) and listed in ``skipped``. When every
+    checkpoint fails only because its config differs, that is the caller's mistake rather than
+    a bad file: a ``ValueError`` lists the differing fields and nothing is moved.
+    """
+    skipped: list[tuple[Path, str]] = []
+    config_mismatch: list[str] | None = None
+    for chunk, path in reversed(list_checkpoints(directory)):
+        try:
+            differ = differences(load_metadata(path).get("config", {}))
+            if differ:
+                config_mismatch = config_mismatch or differ
+                raise CheckpointError(f"its config differs in {'; '.join(differ)}")
+            carry = restore_train_state(path, target)
+        except CheckpointError as err:
+            skipped.append((path, str(err)))
+            continue
+        _move_aside(p for p, _ in skipped)
+        return Restored(chunk, carry, [f"{p.name}: {why}" for p, why in skipped])
+    if skipped and config_mismatch is not None and all("config differs" in w for _, w in skipped):
+        raise ValueError("; ".join(config_mismatch))
+    if skipped:
+        raise CheckpointError(
+            "no valid checkpoint: " + "; ".join(f"{p.name}: {why}" for p, why in skipped)
+        )
+    return None
+
+
+def _move_aside(paths) -> None:
+    for path in paths:
+        for p in (path, path.with_suffix(".json")):
+            if p.exists():
+                os.replace(p, p.with_name(p.name + ".bad"))
