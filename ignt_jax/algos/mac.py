@@ -10,9 +10,12 @@
 * Critic target (Eq. 12): ``y = r + γ(1 − terminated)[min_c Q_jt,c⁻(τ', F_c⁻(u')) − α Σ_i log π_i(u'_i)]``
   with ``u' ~ π(·|τ')``, optionally as a TD(λ) return; ``log_det`` of ``F`` is 0 (asserted in
   the metrics as ``log_det_abs``).
-* Actor (Eqs. 15–16): minimise ``E[α Σ_i log π_i(u_i) − Q_jt(τ, F(u))]``. Discrete: for each
-  agent ``i`` the exact expectation over its own actions, the other agents' actions fixed at a
-  fresh sample from their policies; continuous: the reparameterised gradient through ``F``.
+* Actor (Eqs. 15–16): minimise ``E[α Σ_i log π_i(u_i) − Q_jt(τ, F(u))]``. Discrete, by
+  ``config.actor_estimator`` (:func:`discrete_actor_loss`): ``exact``, for each agent ``i``
+  the exact expectation over its own actions, the other agents' actions fixed at a fresh
+  sample from their policies (Eq. 15); ``sample``, Eq. 16's score function at that one joint
+  sample; ``sample_baseline``, the same with a state-value baseline. Continuous: the
+  reparameterised gradient through ``F`` for every estimator (Eq. 16's pathwise form).
 * FOP's mixer needs soft individual values: here ``V_i = α logsumexp_a Q_i(z_i, F(u^{i←a})_i)/α``
   over agent ``i``'s available actions with the others' actions fixed (discrete only).
 * QTRAN keeps its opt/nopt losses, the policies' modes standing in for the greedy actions.
@@ -287,6 +290,80 @@ def make_transformed_execution(nets: MACNets):
     return execute
 
 
+def score_function_term(log_pi: Array, weight: Array, value: Array) -> Array:
+    """A surrogate whose gradient is ``∇ log_pi · weight`` and whose value is ``value``.
+
+    ``weight`` and ``value`` are held fixed (stop-gradient); ``log_pi - sg(log_pi)`` is 0 in
+    value and ``∇ log_pi`` in gradient, so the reported loss stays the estimate of the
+    objective (comparable across estimators) while the gradient is the score function's.
+    """
+    weight, value = jax.lax.stop_gradient(weight), jax.lax.stop_gradient(value)
+    return value + (log_pi - jax.lax.stop_gradient(log_pi)) * weight
+
+
+def discrete_actor_loss(
+    estimator: str,
+    nets: MACNets,
+    actor_out: Array,
+    actor_out_sg: Array,
+    avail: Array,
+    mask: Array,
+    alpha: Array,
+    keys: tuple[Array, Array],
+    alternatives_q,
+    current_q,
+) -> tuple[Array, Array]:
+    """The actor loss of discrete policies (Eqs. 15-16) ``-> (loss [], entropy [T, B, N])``.
+
+    ``actor_out [T, B, N, A]`` (with gradient) and its stop-gradient copy, ``avail``, ``mask
+    [T, B]``; ``keys = (key_sample, key_baseline)``; ``alternatives_q(u) -> [T, B, N, A]``
+    (every agent's alternatives, the others at ``u``) and ``current_q(u) -> [T, B]`` (the
+    joint value at ``u``), both from the current critics held fixed. The objective, minimised,
+    is ``E_{u~π}[α Σ_i log π_i(u_i) − Q_jt(τ, F(u))]`` per step, and all three estimators are
+    unbiased for its gradient (``tests/test_actor_estimators.py`` checks it by enumeration):
+
+    * ``exact`` (Eq. 15): one fresh joint sample ``u ~ π``; for each agent ``i`` the exact
+      expectation over its own action, the others fixed at ``u_{-i}``:
+      ``Σ_a π_i(a)(α log π_i(a) − Q_jt(τ, F(u^{i←a})))``. ``N·A`` joint actions per step.
+      (With FOP's mixer the soft values ``V_j`` are held at ``u``'s over the alternatives,
+      as :func:`own_action_values` does, which makes it an approximation of that expectation.)
+    * ``sample`` (Eq. 16 as written): the score function at the same fresh on-policy sample,
+      ``∇ log π_i(u_i)[α log π_i(u_i) − Q_jt(τ, F(u))]`` (the paper's ascent direction,
+      negated). Fresh, not the replayed actions: the replayed ones come from older policies,
+      and the score function is unbiased only under the current ``π``. One joint action per
+      step; the other agents' ``α log π_j`` terms are dropped (independent of ``u_i``, so
+      baselines of zero mean).
+    * ``sample_baseline``: Eq. 16 with ``Q_jt(τ, F(u'))`` subtracted from the weight, ``u'``
+      a second independent on-policy sample: a single-sample estimate of the state value
+      ``E_u Q_jt(τ, F(u))``, which depends on ``τ`` only (so the gradient stays unbiased) and
+      takes away the offset of ``Q_jt`` (tens on SMAC) that dominates the score function's
+      variance. No per-agent alternatives: one joint action more than ``sample``.
+
+    The reported loss is ``Σ_i`` of the per-agent objective's estimate for every estimator
+    (same expectation), the gradient the estimator's.
+    """
+    key_sample, key_baseline = keys
+    log_p = categorical_log_probs(actor_out, avail)  # [T, B, N, A]
+    probs = jnp.exp(log_p)
+    entropy = -jnp.sum(jnp.where(avail, probs * log_p, 0.0), axis=-1)  # [T, B, N]
+    actions, u, _ = policy_sample(nets, key_sample, actor_out_sg, avail)
+    if estimator == "exact":
+        q_alt = alternatives_q(u)
+        per_agent = jnp.sum(jnp.where(avail, probs * (alpha * log_p - q_alt), 0.0), axis=-1)
+    else:
+        log_pi = jnp.take_along_axis(log_p, actions[..., None], axis=-1)[..., 0]  # [T, B, N]
+        q = current_q(u)[..., None]  # [T, B, 1]
+        value = alpha * log_pi - q
+        weight = value
+        if estimator == "sample_baseline":
+            _, u_base, _ = policy_sample(nets, key_baseline, actor_out_sg, avail)
+            weight = value + current_q(u_base)[..., None]
+        elif estimator != "sample":
+            raise ValueError(f"unknown actor_estimator {estimator!r}")
+        per_agent = score_function_term(log_pi, weight, value)
+    return masked_mean(jnp.sum(per_agent, axis=-1), mask), entropy
+
+
 # ----- the losses -------------------------------------------------------------------------
 def mac_losses(
     nets: MACNets,
@@ -374,25 +451,43 @@ def mac_losses(
     # Actor: Eqs. 15-16 against the current critics (their parameters held fixed).
     critic_sg = jax.lax.stop_gradient(params["critic"])
     feats_sg = jax.lax.stop_gradient(feats[:, :-1])
+
+    def current_q(u: Array) -> Array:
+        """``min_c Q_jt,c(τ, F_c(u))`` of the current critics at joint actions ``u``: ``[T, B]``."""
+        return jnp.min(each_critic(critic_sg, feats_sg, u, ep.state[:-1], avail[:-1]).q_jt, axis=0)
+
     if nets.discrete:
-        log_p = categorical_log_probs(actor_out[:-1], avail[:-1])  # [T, B, N, A]
-        probs = jnp.exp(log_p)
-        _, u_others, _ = policy_sample(nets, key_others, actor_out_sg[:-1], avail[:-1])
-        q_alt = jax.vmap(
-            lambda critic, f: own_action_values(
-                nets, critic, f, u_others, ep.state[:-1], avail[:-1], alpha
-            )[0]
-        )(critic_sg, feats_sg)
-        q_alt = jnp.min(q_alt, axis=0)  # [T, B, N, A]
-        per_agent = jnp.sum(jnp.where(avail[:-1], probs * (alpha * log_p - q_alt), 0.0), axis=-1)
-        actor_loss = masked_mean(jnp.sum(per_agent, axis=-1), mask)
-        entropy = -jnp.sum(jnp.where(avail[:-1], probs * log_p, 0.0), axis=-1)  # [T, B, N]
-    else:
-        _, u, logp = policy_sample(nets, key_cont, actor_out[:-1], avail[:-1])
-        q = jax.vmap(lambda critic, f: joint_value(nets, critic, f, u, ep.state[:-1]).q_jt)(
-            critic_sg, feats_sg
+
+        def alternatives_q(u_others: Array) -> Array:
+            """``min_c`` of every agent's alternatives, the others at ``u_others``: ``[T, B, N, A]``."""
+            q_alt = jax.vmap(
+                lambda critic, f: own_action_values(
+                    nets, critic, f, u_others, ep.state[:-1], avail[:-1], alpha
+                )[0]
+            )(critic_sg, feats_sg)
+            return jnp.min(q_alt, axis=0)
+
+        actor_loss, entropy = discrete_actor_loss(
+            config.actor_estimator,
+            nets,
+            actor_out[:-1],
+            actor_out_sg[:-1],
+            avail[:-1],
+            mask,
+            alpha,
+            (key_others, key_cont),
+            alternatives_q,
+            current_q,
         )
-        actor_loss = masked_mean(alpha * logp - jnp.min(q, axis=0), mask)
+    else:
+        # Every estimator: the reparameterised single-sample gradient through F. Eq. 16's
+        # score function ∇ log π(u)[Q_jt(τ, F(u)) − α log π(u)] and the pathwise gradient of
+        # α log π(u_φ(ε)) − Q_jt(τ, F(u_φ(ε))), u = mean + std·ε, are two unbiased estimators
+        # of the same ∇ E_π[α log π − Q_jt]; the pathwise one (∂Q_jt/∂ũ · ∂F/∂u · ∂u/∂φ) is
+        # kept for its lower variance, so "exact", "sample" and "sample_baseline" coincide
+        # here (a baseline does not move a pathwise gradient). One joint action per step.
+        _, u, logp = policy_sample(nets, key_cont, actor_out[:-1], avail[:-1])
+        actor_loss = masked_mean(alpha * logp - current_q(u), mask)
         entropy = jnp.broadcast_to((-logp / n)[..., None], (T, B, n))
     # Temperature (auto mode): raise α while the entropy is below its target.
     alpha_loss = 0.0
