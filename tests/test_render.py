@@ -95,3 +95,85 @@ def test_driver_writes_a_greedy_episode_of_the_trained_policy(tmp_path):
     out = run(config, tmp_path / "r", quiet=True, render=True)
     with Image.open(out / "episode.gif") as gif:
         assert gif.n_frames == envs.make("mpe:predator_prey").max_steps + 1
+
+
+def test_mpe_scale_is_fixed_whatever_else_the_episode_holds():
+    """A frame depends only on its own state: the same state draws the same pixels in an
+    episode where an agent flies far away (a per-episode camera would zoom out)."""
+    env = envs.make("mpe:simple_spread")
+    states = episode_states(random_states(env, 2))
+    p_pos = np.array(states[1].p_pos)
+    p_pos[0] = (9.0, 9.0)
+    far = states[1].replace(p_pos=p_pos)
+    alone = render_frames(env, [states[0]])[0]
+    with_far = render_frames(env, [states[0], far])
+    np.testing.assert_array_equal(alone[40:], with_far[0][40:])  # below the title
+    # the agent beyond the arena is still shown (an edge marker in its colour)
+    assert pixels_of(with_far[1], AGENT_COLOR) > 0
+
+
+def test_mpe_title_shows_the_return_so_far():
+    env = envs.make("mpe:simple_spread")
+    state = episode_states(random_states(env, 1))[:1]
+    a = render_frames(env, state, returns=[0.0])[0]
+    b = render_frames(env, state, returns=[-12.5])[0]
+    rows = np.flatnonzero(np.any(a != b, axis=(1, 2)))
+    assert rows.size and rows.max() < 40  # only the title differs
+
+
+# ----- SMAC
+def smac_states(env, steps: int = 1):
+    obs, state = env.reset(jax.random.PRNGKey(0))
+    del obs
+    states = [state]
+    for key in jax.random.split(jax.random.PRNGKey(1), steps):
+        _, state, _, _, _ = env.step(key, state, env.sample_actions(key, state))
+        states.append(state)
+    return [jax.tree.map(np.asarray, s) for s in states]
+
+
+def test_smac_frames_show_teams_bars_deaths_and_attacks():
+    from envs.smac.render import ALLY_COLOR, ENEMY_COLOR, HEALTH_COLOR, SHIELD_COLOR
+    from envs.smac.render import render_frames as smac_frames
+    from envs.smac.simulation import ORDER_ATTACK
+
+    env = envs.make("smac:3s_vs_5z")  # stalkers (shields) against zealots
+    start = smac_states(env, 0)[0]
+    frame = smac_frames(env, [start])[0]
+    assert frame.shape == (480, 480, 3)
+    for color in (ALLY_COLOR, ENEMY_COLOR, HEALTH_COLOR, SHIELD_COLOR):
+        assert pixels_of(frame, color) > 10, color
+    world = start.world
+    # Half of every unit's health: about half the green of the bars.
+    half = start.replace(world=world.replace(health=world.health / 2))
+    green = pixels_of(frame, HEALTH_COLOR)
+    assert 0.3 * green < pixels_of(smac_frames(env, [half])[0], HEALTH_COLOR) < 0.7 * green
+    # A dead stalker: one blue marker fewer, a grey cross instead.
+    dead = start.replace(world=world.replace(health=world.health.copy()))
+    dead.world.health[0] = 0.0
+    blue = pixels_of(frame, ALLY_COLOR)
+    assert pixels_of(smac_frames(env, [dead])[0], ALLY_COLOR) < 0.8 * blue
+    # Stalker 0 attacks enemy 3 (unit 6): a blue line across the gap between the teams.
+    order, target = world.order.copy(), world.target.copy()
+    order[0], target[0] = ORDER_ATTACK, env.num_agents + 3
+    attack = start.replace(world=world.replace(order=order, target=target))
+    changed = np.any(smac_frames(env, [attack])[0] != frame, axis=-1)
+    drawn = smac_frames(env, [attack])[0][changed].astype(int)
+    bluish = drawn[:, 2] > drawn[:, 0] + 50  # the attacker's team colour, antialiased
+    assert bluish.sum() > 100 and bluish.mean() > 0.5  # a line, not a dot, and blue
+
+
+def test_a_smac_episode_gif_from_a_saved_policy(tmp_path):
+    from ignt_jax.algos.registry import make_algorithm
+    from ignt_jax.episode_gif import check_renderable, write_episode_gif
+
+    config = Config(algo="vdn", env="smac:3s_vs_5z", hidden_dim=8)
+    env = envs.make(config.env)
+    check_renderable(env)
+    params = make_algorithm(config, env).init(jax.random.PRNGKey(0)).params
+    path = write_episode_gif(config, env, {"agent": params["agent"]}, tmp_path / "smac.gif")
+    with Image.open(path) as gif:
+        assert 2 <= gif.n_frames <= env.max_steps + 1
+        assert gif.size == (480, 480)
+    with pytest.raises(TypeError, match="MPE or SMAC"):
+        check_renderable(envs.make("games:matrix"))

@@ -1,13 +1,16 @@
 """Episode renders of MPE worlds: frames drawn with matplotlib, written as an animated GIF.
 
 MPE2's colour scheme: good agents blue, adversaries red, landmarks grey. A landmark that is
-some agent's goal (``MPEState.goal``) is drawn green. In a :class:`~envs.mpe.views.TeamView`
-the learning team is outlined in black; the scripted opponents are not. The camera is fixed
-for the whole episode and frames every entity that appears in it.
+some agent's goal (``MPEState.goal``) is drawn green; every landmark also gets a ring and a
+cross, so that small ones stay visible. In a :class:`~envs.mpe.views.TeamView` the learning
+team is outlined in black; the scripted opponents are not. The scale is fixed (the square
+``[-ARENA, ARENA]²`` for every episode, MPE2's spawn square dotted); an entity beyond it is a
+hollow triangle at the edge. The title shows the step and, when given, the return so far.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import jax
@@ -19,6 +22,9 @@ AGENT_COLOR = (0.35, 0.35, 0.85)
 ADVERSARY_COLOR = (0.85, 0.35, 0.35)
 LANDMARK_COLOR = (0.25, 0.25, 0.25)
 GOAL_COLOR = (0.15, 0.65, 0.15)
+SPAWN_EDGE = (0.6, 0.6, 0.6)
+ARENA = 1.6  # half width of every frame, in world units: one scale for every episode
+MIN_MARK = 0.06  # the smallest ring drawn round a landmark, in world units
 
 
 def world_of(env) -> tuple[MPEEnv, np.ndarray]:
@@ -44,12 +50,18 @@ def episode_states(states: MPEState, mask: np.ndarray | None = None) -> list[MPE
     return [jax.tree.map(lambda x, t=t: np.asarray(x)[t], states) for t in range(live + 1)]
 
 
-def render_frames(env, states: list[MPEState], size_px: int = 320) -> list[np.ndarray]:
-    """Draw each state as an RGB frame ``[size_px, size_px, 3] uint8``."""
+def render_frames(
+    env,
+    states: list[MPEState],
+    size_px: int = 320,
+    returns: Sequence[float] | None = None,
+) -> list[np.ndarray]:
+    """Draw each state as an RGB frame ``[size_px, size_px, 3] uint8``; ``returns[t]`` (the
+    return before step ``t``) goes in the title with the step when given."""
     # A figure of its own on the Agg canvas: no pyplot, so a notebook's backend is untouched.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.patches import Circle
+    from matplotlib.patches import Circle, Rectangle
 
     world, team = world_of(env)
     if not states:
@@ -58,7 +70,6 @@ def render_frames(env, states: list[MPEState], size_px: int = 320) -> list[np.nd
     n_agents = world.num_agents
     radius = np.asarray(spec.size, np.float64)
     positions = np.stack([np.asarray(s.p_pos, np.float64) for s in states])
-    extent = max(1.0, float(np.max(np.abs(positions) + radius[:, None])) * 1.05)
     colors = [
         ADVERSARY_COLOR if name.startswith("adversary") else AGENT_COLOR
         for name in world.agent_names
@@ -66,28 +77,49 @@ def render_frames(env, states: list[MPEState], size_px: int = 320) -> list[np.nd
     dpi = 80
     fig = Figure(figsize=(size_px / dpi, size_px / dpi), dpi=dpi)
     canvas = FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
+    ax = fig.add_axes((0.02, 0.02, 0.96, 0.88))
     frames = []
     for t, state in enumerate(states):
         ax.clear()
-        ax.set_xlim(-extent, extent)
-        ax.set_ylim(-extent, extent)
+        ax.set_xlim(-ARENA, ARENA)
+        ax.set_ylim(-ARENA, ARENA)
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])
+        # The square entities start in (MPE2's [-1, 1]): a fixed reference on every frame.
+        ax.add_patch(Rectangle((-1, -1), 2, 2, fill=False, ls=":", lw=0.8, edgecolor=SPAWN_EDGE))
         goals = {int(g) for g in np.asarray(state.goal) if g >= 0}
         for k in range(world.num_landmarks):
             color = GOAL_COLOR if k in goals else LANDMARK_COLOR
-            ax.add_patch(Circle(positions[t, n_agents + k], radius[n_agents + k], color=color))
+            centre = positions[t, n_agents + k]
+            # A landmark's true disc, and a ring and cross that stay visible when it is tiny.
+            ax.add_patch(Circle(centre, radius[n_agents + k], color=color, alpha=0.9))
+            ax.add_patch(
+                Circle(centre, max(radius[n_agents + k], MIN_MARK), fill=False, color=color, lw=1.2)
+            )
+            ax.plot(*centre, marker="+", color=color, markersize=7, mew=1.5)
+            outside_marker(ax, centre, color)
         for i in range(n_agents):
             outline = "black" if i in team else "none"
             ax.add_patch(
                 Circle(positions[t, i], radius[i], facecolor=colors[i], edgecolor=outline, lw=1.5)
             )
-        ax.set_title(f"step {t}", fontsize=9)
+            outside_marker(ax, positions[t, i], colors[i])
+        title = f"step {t}/{len(states) - 1}"
+        if returns is not None:
+            title += f"   return {float(returns[t]):.2f}"
+        fig.suptitle(title, fontsize=10, y=0.985)
         canvas.draw()
         frames.append(np.asarray(canvas.buffer_rgba())[..., :3].copy())
     return frames
+
+
+def outside_marker(ax, position: np.ndarray, color) -> None:
+    """An entity beyond the fixed arena: a hollow triangle at the edge, where it left."""
+    if np.all(np.abs(position) <= ARENA):
+        return
+    edge = np.clip(position, -ARENA * 0.96, ARENA * 0.96)
+    ax.plot(*edge, marker="^", markersize=8, mfc="none", mec=color, mew=1.5)
 
 
 def save_gif(frames: list[np.ndarray], path: str | Path, fps: float = 10.0) -> Path:
