@@ -128,28 +128,23 @@ def run(
     if resume and not out.is_dir():
         raise UsageError(f"--resume {out}: no such run directory")
     init, step, plan = make_train(config, env)
-    created = not out.exists()
-    out.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
     try:
-        with RunLock(out):
-            session = _Session(config, out, quiet, preset, max_loss)
-            return session.train(
-                env,
-                init,
-                step,
-                plan,
-                resume,
-                overwrite,
-                max_memory,
-                stop_after,
-                render,
-                tensorboard,
-                wandb,
-            )
-    except Exception:
-        if created and not list_checkpoints(out / "checkpoints"):
-            shutil.rmtree(out, ignore_errors=True)  # a failed start leaves no directory
-        raise
+        out.mkdir()
+        created = True  # only one process can create it
+    except FileExistsError:
+        created = False
+    with RunLock(out):
+        try:
+            session = _Session(
+                config, out, quiet, preset, max_loss, resume, overwrite, max_memory, stop_after,
+                render, tensorboard, wandb,
+            )  # fmt: skip
+            return session.train(env, init, step, plan)
+        except Exception:
+            if created and not list_checkpoints(out / "checkpoints"):
+                shutil.rmtree(out, ignore_errors=True)  # a failed start leaves no directory
+            raise
 
 
 @dataclasses.dataclass
@@ -161,39 +156,34 @@ class _Session:
     quiet: bool
     preset: str | None
     max_loss: float
+    resume: bool
+    overwrite: bool
+    max_memory: int | None
+    stop_after: int | None
+    render: bool
+    tensorboard: bool
+    wandb: bool
 
     def say(self, text: str) -> None:
         if not self.quiet:
             print(text, flush=True)
 
-    def train(
-        self,
-        env,
-        init,
-        step,
-        plan,
-        resume,
-        overwrite,
-        max_memory,
-        stop_after,
-        render,
-        tensorboard,
-        wandb,
-    ) -> Path:
+    def train(self, env, init, step, plan) -> Path:
         config, out = self.config, self.out
         ckpt_dir = out / "checkpoints"
         for tmp in clean_temp_files(out):
             self.say(f"note: removed {tmp.relative_to(out)}, left by an interrupted write")
-        if not resume:
-            claim_fresh(out, overwrite)
+        if not self.resume:
+            claim_fresh(out, self.overwrite)
         seeds = [config.seed + k for k in range(config.seeds)]
-        self.header(seeds, resume)
+        self.header(seeds)
 
         keys = seed_keys(config)
         shapes = jax.eval_shape(jax.jit(vmap_seeds(init)), keys)
-        limit, source = (
-            (max_memory, "--max-memory") if max_memory else (available_bytes(), "the free memory")
-        )
+        if self.max_memory:
+            limit, source = self.max_memory, "--max-memory"
+        else:
+            limit, source = available_bytes(), "the free memory"
         estimated = memory.estimate(shapes, config.batch_size)
         memory.check(estimated, limit, source)
         atomic_write(out / "config.json", config_json(config))  # a restartable directory
@@ -207,27 +197,28 @@ class _Session:
         carry = allocating(lambda: shard_seeds(jax.jit(vmap_seeds(init))(keys), sharding))
 
         writer = MetricsWriter(out, step_key="chunk")
-        if resume:
+        if self.resume:
             carry = self.resume_from(ckpt_dir, carry, sharding, writer)
-        sinks = make_sinks(out, tensorboard, wandb) if (tensorboard or wandb) else []
+        wanted = self.tensorboard or self.wandb
+        sinks = make_sinks(out, self.tensorboard, self.wandb) if wanted else []
         try:
-            final = self.loop(chunk_fn, carry, plan, env, seeds, writer, sinks, stop_after)
+            final = self.loop(chunk_fn, carry, plan, env, seeds, writer, sinks)
         finally:
             for sink in sinks:
                 sink.close()
         if final is None:
             return out
         plot(out)
-        if render:
+        if self.render:
             first_seed = jax.tree.map(lambda x: x[0], final.learner.params)
             write_episode_gif(config, env, first_seed, out / "episode.gif", seed=config.seed)
         return out
 
-    def header(self, seeds: list[int], resume: bool) -> None:
+    def header(self, seeds: list[int]) -> None:
         c = self.config
         span = f"{seeds[0]}" if len(seeds) == 1 else f"{seeds[0]}-{seeds[-1]}"
         self.say(
-            f"{'resuming' if resume else 'training'} {c.algo} on {c.env}"
+            f"{'resuming' if self.resume else 'training'} {c.algo} on {c.env}"
             f"{f' {c.env_params}' if c.env_params else ''} (preset: {self.preset or 'none'}), "
             f"seeds {span}, {c.total_steps:,} env steps per seed"
         )
@@ -261,7 +252,7 @@ class _Session:
             self.say(f"note: {note}")
         return carry
 
-    def loop(self, chunk_fn, carry, plan, env, seeds, writer, sinks, stop_after):
+    def loop(self, chunk_fn, carry, plan, env, seeds, writer, sinks):
         """Run the chunks, logging, checking and checkpointing each ``-> final carry`` (None
         when ``stop_after`` stopped it early)."""
         config, out = self.config, self.out
@@ -285,7 +276,7 @@ class _Session:
             env_steps = int(np.min(done.metrics["env_steps"]))
             if save_policy is not None:
                 save_policy(out, env_steps, config, final.learner.params)
-            interrupted = stop_after is not None and done.chunk >= stop_after
+            interrupted = self.stop_after is not None and done.chunk >= self.stop_after
             if done.chunk % config.checkpoint_every == 0 or done.last or interrupted:
                 save_train_state(
                     out / "checkpoints", done.chunk, final, {"config": config.to_dict()}
@@ -603,8 +594,10 @@ def _parse_int(text: str) -> int:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not math.isfinite(value) or value != int(value):
+    if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"{text!r} is not a finite integer")
+    if value != int(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer")
     return int(value)
 
 
@@ -713,6 +706,8 @@ def config_and_preset(args: argparse.Namespace) -> tuple[Config, str | None]:
         for f in dataclasses.fields(Config)
         if getattr(args, f.name) is not None
     }
+    if args.algo is not None and args.algo not in ALGOS:
+        raise UsageError(unknown_name("algo", args.algo, ALGOS))
     preset = None
     if args.resume:
         base = saved_config(Path(args.resume))
@@ -744,12 +739,15 @@ def one_line(err: BaseException) -> str:
     return " ".join(str(err).split()) or type(err).__name__
 
 
-def interrupted_message(out: Path) -> str:
+def interrupted_message(out: Path | None) -> str:
+    """What is left of a stopped run and how to continue it."""
+    if out is None or not out.is_dir():
+        return "nothing was kept: run the command again"
     found = latest_checkpoint(out / "checkpoints")
     resume = f"python -m ignt_jax.train --resume {out}"
     if found is None:
-        return f"interrupted before the first checkpoint; {resume} starts the run again"
-    return f"interrupted; checkpoint {found[0]} is intact; continue with: {resume}"
+        return f"stopped before the first checkpoint; {resume} starts the run again"
+    return f"stopped; checkpoint {found[0]} is intact; continue with: {resume}"
 
 
 # Mistakes in what was asked for: one line, exit status 2.
@@ -757,8 +755,10 @@ USER_ERRORS = (ConfigError, UsageError, RunDirError, MemoryLimitError, Checkpoin
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as stop:  # --help, or a one-line argparse error
+        return int(stop.code or 0)
     if args.list:
         print_list(args.list)
         return 0
@@ -794,13 +794,16 @@ def main(argv: list[str] | None = None) -> int:
             wandb=args.wandb,
         )
     except KeyboardInterrupt:
-        print(interrupted_message(out) if out else "interrupted", file=sys.stderr)
+        print(interrupted_message(out), file=sys.stderr)
         return 130
     except USER_ERRORS as err:
         print(f"error: {one_line(err)}", file=sys.stderr)
         return 2
     except TrainingDiverged as err:
         print(f"error: training diverged: {one_line(err)}", file=sys.stderr)
+        return 1
+    except OSError as err:  # a full disk, a file size limit, a lost mount
+        print(f"error: {one_line(err)}; {interrupted_message(out)}", file=sys.stderr)
         return 1
     gif = ", episode.gif" if args.render else ""
     print(
