@@ -380,8 +380,11 @@ _FOP_TEMPERATURE = {
 
 # Settings measured to learn on MPE's 25-step episodes at short budgets (the default CLI run):
 # Adam at 1e-3, 4 updates per iteration, a small temperature (MPE's per-step rewards are about
-# -1, and α = 0.5 would let entropy dominate).
+# -1, and α = 0.5 would let entropy dominate), and flax's initialisation, with which they were
+# tuned: the default run (vdn_ignt, 30k steps, 2 seeds) ended at -21.3 and -21.4 with it and at
+# -20.6 and -28.4 with PyTorch's (random policy -26.2; experiments/RESULTS.md).
 MPE = {
+    "init": "flax",
     "eval_interval": 5_000,
     "buffer_size": 1000,
     "optimizer": "adam",
