@@ -64,21 +64,39 @@ def evaluate_policy(policy: Policy, env: Env, episodes: int, key: Array) -> dict
     """``episodes`` greedy episodes of ``policy`` on ``env`` (one batch) ``-> {"episodes",
     "returns" [episodes], "mean_return", "return_ci95", "mean_length"}``, plus ``"wins"``,
     ``"win_rate"`` and ``"win_rate_ci95"`` where the env reports wins."""
+    algo = policy.algo
+    t_env = jnp.int32(policy.env_steps)
+    return run_and_summarise(env, algo.act, algo.init_hidden, policy.params, episodes, key, t_env)
+
+
+def uniform_act(env: Env):
+    """An ``ActFn`` of the uniformly random policy: each agent picks among its available
+    actions (discrete) or uniformly on its action box (continuous: ``u = artanh(v)`` with
+    ``v ~ U(-1, 1)``, which the rollout's squash maps back onto the box)."""
+
+    def act(params, hidden, obs, last_action, avail, key, t_env, explore):
+        del params, obs, last_action, t_env, explore
+        if env.discrete:
+            return jax.random.categorical(key, jnp.where(avail, 0.0, -jnp.inf), axis=-1), hidden
+        v = jax.random.uniform(key, (*avail.shape[:-1], env.action_dim), minval=-1, maxval=1)
+        return jnp.arctanh(jnp.clip(v, -1 + 1e-6, 1 - 1e-6)), hidden
+
+    return act
+
+
+def evaluate_random(env: Env, episodes: int, key: Array) -> dict[str, Any]:
+    """The uniformly random policy's level on ``env``, as :func:`evaluate_policy` reports it
+    (the reference line of a learning curve)."""
+    no_hidden = lambda batch: jnp.zeros((batch, env.num_agents, 1))  # noqa: E731
+    return run_and_summarise(env, uniform_act(env), no_hidden, None, episodes, key, jnp.int32(0))
+
+
+def run_and_summarise(env, act, init_hidden, params, episodes, key, t_env) -> dict[str, Any]:
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    algo = policy.algo
     batch = jax.jit(
-        lambda params, key: run_episodes(
-            env,
-            algo.act,
-            algo.init_hidden,
-            params,
-            key,
-            episodes,
-            jnp.int32(policy.env_steps),
-            False,
-        )
-    )(policy.params, key)
+        lambda params, key: run_episodes(env, act, init_hidden, params, key, episodes, t_env, False)
+    )(params, key)
     returns = np.asarray(jax.device_get(batch.episode_return), np.float64)
     result: dict[str, Any] = {
         "episodes": episodes,
@@ -171,6 +189,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="which of the run's training seeds to load (default: 0, the first)",
     )
     parser.add_argument("--gif", help="also write one greedy episode as an animated GIF here")
+    parser.add_argument(
+        "--random-policy",
+        action="store_true",
+        help="also report a uniformly random policy on the same env, for reference",
+    )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     return parser
 
@@ -189,14 +212,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     result = evaluate_policy(policy, policy.env, args.episodes, jax.random.PRNGKey(args.seed))
+    summary = {"policy": {k: v for k, v in result.items() if k != "returns"}}
+    if args.random_policy:
+        random = evaluate_random(policy.env, args.episodes, jax.random.PRNGKey(args.seed))
+        summary["random_policy"] = {k: v for k, v in random.items() if k != "returns"}
     if args.json:
-        print(json.dumps({k: v for k, v in result.items() if k != "returns"}))
+        print(json.dumps(summary))
     else:
         print(
             f"policy: {policy.path} ({policy.config.algo} on {policy.config.env}, seed "
             f"{policy.seed}, {policy.env_steps} env steps)"
         )
         print(format_result(result))
+        if args.random_policy:
+            print("random policy, for reference:\n" + format_result(random))
     if args.gif:
         from ignt_jax.episode_gif import write_episode_gif
 

@@ -10,6 +10,7 @@ from ignt_jax.algos.registry import make_algorithm
 from ignt_jax.config import Config
 from ignt_jax.evaluate import (
     evaluate_policy,
+    evaluate_random,
     main,
     mean_interval,
     run_parallel_env_episode,
@@ -136,3 +137,21 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert main([str(tmp_path / "missing")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: no saved policy under") and "\n" not in err
+
+
+def test_random_policy_level_is_the_payoff_mean():
+    """Uniform actions in QTRAN's matrix game: the mean of the payoff matrix, (8 - 48) / 9."""
+    result = evaluate_random(envs.make("games:matrix"), 4096, jax.random.PRNGKey(0))
+    lo, hi = result["return_ci95"]
+    assert lo < -40 / 9 < hi and hi - lo < 0.6
+    box = evaluate_random(envs.make("games:differential"), 256, jax.random.PRNGKey(1))
+    assert 0.0 <= box["mean_return"] <= 10.0  # a reward of two bumps, between 0 and 10
+
+
+def test_cli_json_with_the_random_reference(spread_run, capsys):
+    import json
+
+    assert main([str(spread_run), "--episodes", "4", "--random-policy", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["policy"]["episodes"] == 4 and out["random_policy"]["episodes"] == 4
+    assert "returns" not in out["policy"]
