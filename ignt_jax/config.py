@@ -370,6 +370,7 @@ PYMARL_ALGS = {
         "alpha_start": 0.5,
         "alpha_finish": 0.05,
         "alpha_anneal_steps": 90_000,
+        "burn_in_episodes": 100,  # burn_in_period (fop.yaml line 25)
     },
 }
 # IGNT-MAC (X_ignt, X_mac) has X's critic and FOP's soft actors: X's file, then FOP's
@@ -409,6 +410,9 @@ _GAME = {
     "alpha_anneal_steps": 4_000,
 }
 MATRIX = _GAME | {"env": "games:matrix", "epsilon_finish": 1.0}
+# FOP's ε-mixed policy ((1 - ε)π + ε/|A|) would stay uniform under the value-based learners'
+# ε = 1: on the games FOP gets the release's schedule shortened to the budget, as α's is.
+_FOP_GAME_EPSILON = {"epsilon_start": 1.0, "epsilon_finish": 0.05, "epsilon_anneal_steps": 4_000}
 DIFFERENTIAL = _GAME | {"env": "games:differential", "alpha_start": 0.2, "alpha_finish": 0.01}
 
 PRESETS = ("pymarl", "pymarl-parallel", "mpe", "matrix", "differential")
@@ -450,10 +454,10 @@ def preset(name: str, **overrides: Any) -> Config:
         values = pymarl_values(algo, parallel=name == "pymarl-parallel")
     elif name == "mpe":
         values = dict(MPE)
-    elif name == "matrix":
-        values = dict(MATRIX)
-    elif name == "differential":
-        values = dict(DIFFERENTIAL)
+    elif name in ("matrix", "differential"):
+        values = dict(MATRIX if name == "matrix" else DIFFERENTIAL)
+        if algo == "fop":
+            values |= _FOP_GAME_EPSILON
     else:
         raise ConfigError(f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}")
     return Config.from_dict(values | overrides)

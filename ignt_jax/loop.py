@@ -284,7 +284,11 @@ def iteration(
     buffer = buffer_add(carry.buffer, episodes)
     t_env = carry.t_env + jnp.sum(episodes.mask).astype(jnp.int32)
     n_episodes = carry.episodes + config.n_envs
-    ready = (buffer.size >= config.batch_size) & (t_env > config.learning_starts)
+    # Updates start once the replay can sample a batch (PyMARL src/run.py line 169) and holds
+    # burn_in_episodes episodes (the FOP release's burn_in_period, episode_buffer.py 232-233).
+    ready = (buffer.size >= max(config.batch_size, config.burn_in_episodes)) & (
+        t_env > config.learning_starts
+    )
 
     def one_update(state, key):
         learner, updates, nan_update = state

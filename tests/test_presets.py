@@ -58,6 +58,7 @@ ALG_YAML = {
         ("buffer_size", "buffer_size", 5000, "fop.yaml:21"),
         ("mixing_embed_dim", "mixing_embed_dim", 32, "fop.yaml:23"),
         ("fop_heads", "n_head", 4, "fop.yaml:24"),
+        ("burn_in_episodes", "burn_in_period", 100, "fop.yaml:25"),
     ],
 }
 
