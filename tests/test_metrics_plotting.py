@@ -102,6 +102,56 @@ def test_truncate_after_on_fresh_dir_is_noop(tmp_path):
     assert not (tmp_path / "metrics.csv").exists()
 
 
+def three_steps(tmp_path):
+    """Rows at steps 1-3 for seeds 0 and 1, one with NaN, as a run would write them."""
+    rows = [
+        {
+            "algo": "vdn",
+            "seed": s,
+            "chunk": c,
+            "ret": c / 4 + s,
+            "loss": float("nan") if c == 2 else c,
+        }
+        for c in (1, 2, 3)
+        for s in (0, 1)
+    ]
+    MetricsWriter(tmp_path, step_key="chunk").write_rows(rows)
+    return rows
+
+
+@pytest.mark.parametrize("damage", ["csv_deleted", "jsonl_deleted", "csv_header_torn", "none"])
+def test_restore_to_rebuilds_either_file_from_the_other(tmp_path, damage):
+    rows = three_steps(tmp_path)
+    expected_csv = read_csv(tmp_path / "metrics.csv")[:5]  # header + the rows up to step 2
+    csv_path, jsonl_path = tmp_path / "metrics.csv", tmp_path / "metrics.jsonl"
+    if damage == "csv_deleted":
+        csv_path.unlink()
+    elif damage == "jsonl_deleted":
+        jsonl_path.unlink()
+    elif damage == "csv_header_torn":
+        csv_path.write_text("alg" + csv_path.read_text()[11:])
+    notes = MetricsWriter(tmp_path, step_key="chunk").restore_to(2)
+    assert (
+        notes
+        == {
+            "csv_deleted": ["metrics.csv rebuilt from metrics.jsonl (4 rows)"],
+            "csv_header_torn": ["metrics.csv rebuilt from metrics.jsonl (4 rows)"],
+            "jsonl_deleted": ["metrics.jsonl rebuilt from metrics.csv (4 rows)"],
+            "none": [],
+        }[damage]
+    )
+    assert read_csv(csv_path) == expected_csv
+    restored = read_jsonl(jsonl_path)
+    assert len(restored) == 4
+    for got, want in zip(restored, rows[:4]):
+        assert got.keys() == want.keys()
+        for k in want:
+            assert got[k] == want[k] or (got[k] != got[k] and want[k] != want[k]), k  # NaN
+    w = MetricsWriter(tmp_path, step_key="chunk")
+    w.write_rows(rows[4:])  # the resumed run appends step 3 again
+    assert len(read_csv(csv_path)) == 7
+
+
 # ---------------------------------------------------------------- per_seed_rows
 
 

@@ -1,6 +1,7 @@
 """The training framework: determinism, seed sweeps, resume, NaN stops, the CLI's outputs."""
 
 import csv
+import dataclasses
 import json
 import os
 import subprocess
@@ -10,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ignt_jax.config import Config, ConfigError
+from ignt_jax.config import ALGOS, Config, ConfigError
 from ignt_jax.loop import train_seeds
-from ignt_jax.train import TrainingDiverged, check_finite, run
+from ignt_jax.train import TrainingDiverged, check_finite, check_loss_bound, run
 
 # A tiny run: 2-agent spread, 2 envs x 25 steps per iteration, 2 iterations per chunk.
 TINY = dict(
@@ -65,6 +66,10 @@ def test_resume_reaches_the_same_final_metrics(tmp_path):
     straight = run(config, tmp_path / "straight", quiet=True)
     interrupted = tmp_path / "interrupted"
     run(config, interrupted, quiet=True, stop_after=1)
+    # The checkpoint holds the replay's filled slots only: 2 iterations x 2 envs = 4 of 16.
+    (ckpt,) = (interrupted / "checkpoints").glob("*.msgpack")
+    sidecar = json.loads(ckpt.with_suffix(".json").read_text())
+    assert sidecar["metadata"]["buffer_filled"] == 4
     run(config, interrupted, resume=True, quiet=True)
     a, b = read_rows(straight), read_rows(interrupted)
     assert len(a) == len(b) == 4  # 2 seeds x 2 evaluations, no duplicated rows
@@ -86,8 +91,25 @@ def test_resume_accepts_a_run_saved_before_a_config_field_existed(tmp_path):
         run(config.replace(gamma=0.9), out, resume=True, quiet=True)
 
 
-def test_run_directory_contents(tmp_path):
-    out = run(Config(algo="vdn", seeds=2, **TINY), tmp_path / "r", quiet=True)
+def test_run_directory_contents(tmp_path, capsys):
+    out = run(Config(algo="vdn", seeds=2, **TINY), tmp_path / "r", preset="test")
+    said = capsys.readouterr().out.splitlines()
+    assert said[0] == (
+        "training vdn on mpe:simple_spread {'N': 2} (preset: test), seeds 0-1, 200 env steps "
+        "per seed"
+    )
+    assert said[1] == f"run directory: {out.resolve()}"
+    assert said[2].startswith("compiling")
+    assert "env steps 100/200" in said[4] and "ETA" in said[4] and "win rate" not in said[4]
+    assert "env steps 200/200" in said[5] and "ETA 0s" in said[5]
+    # A small policy per evaluation, the latest checkpoint only.
+    policies = sorted(p.name for p in (out / "policies").iterdir())
+    assert policies == ["policy_000000100.msgpack", "policy_000000200.msgpack"]
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [
+        "ckpt_000000002.json",
+        "ckpt_000000002.msgpack",
+    ]
+    assert not (out / ".lock").exists()
     assert json.loads((out / "config.json").read_text())["algo"] == "vdn"
     rows = read_rows(out)
     assert {"seed", "env_steps", "eval_return"} <= set(rows[0])
@@ -102,6 +124,40 @@ def test_nan_loss_stops_with_seed_and_update():
     metrics = {"nan_update": np.array([-1, 7])}
     with pytest.raises(TrainingDiverged, match="seed 11, update 7"):
         check_finite(metrics, [10, 11])
+
+
+def test_a_loss_beyond_the_bound_stops_naming_seed_and_updates():
+    metrics = {"loss": np.array([3.0, 2e9]), "critic_loss": np.array([1.0, 1.0])}
+    metrics["updates"] = np.array([40, 40])
+    with pytest.raises(
+        TrainingDiverged, match=r"loss 2e\+09 exceeded --max-loss 1e\+08 at seed 11"
+    ):
+        check_loss_bound(metrics, [10, 11], 1e8, np.array([20, 20]), chunk=3)
+    with pytest.raises(TrainingDiverged, match="updates 21-40 \\(chunk 3\\)"):
+        check_loss_bound(metrics, [10, 11], 1e8, np.array([20, 20]), chunk=3)
+    check_loss_bound(metrics, [10, 11], 1e10, np.array([20, 20]), chunk=3)  # within bound
+
+
+@pytest.mark.slow
+def test_divergence_keeps_the_last_good_checkpoint(tmp_path, capsys):
+    config = Config(algo="vdn", seeds=2, **TINY)
+    out = tmp_path / "r"
+    run(config, out, quiet=True, stop_after=1)
+    before = {p.name: p.read_bytes() for p in (out / "checkpoints").iterdir()}
+    with pytest.raises(TrainingDiverged, match="at seed 0, updates"):
+        run(config, out, resume=True, quiet=True, max_loss=1e-12)  # every loss exceeds it
+    assert {p.name: p.read_bytes() for p in (out / "checkpoints").iterdir()} == before
+
+
+def test_help_gives_every_flag_its_help_and_every_field_its_default(capsys):
+    from ignt_jax.train import build_parser, main
+
+    for action in build_parser()._actions:
+        assert action.help, action.option_strings
+        if action.dest in {f.name for f in dataclasses.fields(Config)}:
+            assert "(default: " in action.help, action.dest
+    assert main(["--list", "algos"]) == 0
+    assert capsys.readouterr().out.split() == list(ALGOS)
 
 
 def test_nan_is_detected_inside_the_compiled_loop():
