@@ -170,16 +170,33 @@ class _Session:
 
     def train(self, env, init, step, plan) -> Path:
         config, out = self.config, self.out
-        ckpt_dir = out / "checkpoints"
         for tmp in clean_temp_files(out):
             self.say(f"note: removed {tmp.relative_to(out)}, left by an interrupted write")
         if not self.resume:
             claim_fresh(out, self.overwrite)
+        sinks = self.open_sinks()
+        try:
+            final = self.train_into(env, init, step, plan, sinks)
+        finally:
+            for sink in sinks:
+                sink.close()
+        if final is None:
+            return out
+        plot(out)
+        if self.render:
+            first_seed = jax.tree.map(lambda x: x[0], final.learner.params)
+            write_episode_gif(config, env, first_seed, out / "episode.gif", seed=config.seed)
+        return out
+
+    def train_into(self, env, init, step, plan, sinks):
+        """Estimate, compile, allocate, restore and run the chunks ``-> final carry`` (None
+        when ``stop_after`` stopped the run)."""
+        config, out = self.config, self.out
         seeds = [config.seed + k for k in range(config.seeds)]
         self.header(seeds)
-
         keys = seed_keys(config)
-        shapes = jax.eval_shape(jax.jit(vmap_seeds(init)), keys)
+        init_fn = jax.jit(vmap_seeds(init))
+        shapes = jax.eval_shape(init_fn, keys)
         if self.max_memory:
             limit, source = self.max_memory, "--max-memory"
         else:
@@ -194,25 +211,23 @@ class _Session:
         estimated = memory.with_compiled(estimated, chunk_fn)
         memory.check(estimated, limit, source)
         self.say(f"compiled in {time.time() - begun:.0f}s; memory about {human(estimated.total)}")
-        carry = allocating(lambda: shard_seeds(jax.jit(vmap_seeds(init))(keys), sharding))
-
+        carry = allocating(lambda: shard_seeds(init_fn(keys), sharding))
         writer = MetricsWriter(out, step_key="chunk")
         if self.resume:
-            carry = self.resume_from(ckpt_dir, carry, sharding, writer)
-        wanted = self.tensorboard or self.wandb
-        sinks = make_sinks(out, self.tensorboard, self.wandb) if wanted else []
+            carry = self.resume_from(out / "checkpoints", carry, sharding, writer)
+        return self.loop(chunk_fn, carry, plan, env, seeds, writer, sinks)
+
+    def open_sinks(self) -> list:
+        """The TensorBoard / W&B sinks asked for (``ignt_jax.sinks``); a missing optional
+        package is a one-line :class:`UsageError`."""
+        if not (self.tensorboard or self.wandb):
+            return []
+        if make_sinks is None:
+            raise UsageError("--tensorboard/--wandb need ignt_jax.sinks, which this build lacks")
         try:
-            final = self.loop(chunk_fn, carry, plan, env, seeds, writer, sinks)
-        finally:
-            for sink in sinks:
-                sink.close()
-        if final is None:
-            return out
-        plot(out)
-        if self.render:
-            first_seed = jax.tree.map(lambda x: x[0], final.learner.params)
-            write_episode_gif(config, env, first_seed, out / "episode.gif", seed=config.seed)
-        return out
+            return make_sinks(self.out, self.tensorboard, self.wandb, self.config.to_dict())
+        except ImportError as err:
+            raise UsageError(str(err)) from None
 
     def header(self, seeds: list[int]) -> None:
         c = self.config
@@ -778,8 +793,6 @@ def main(argv: list[str] | None = None) -> int:
                 seed=process_seeds(config.seed, config.seeds, jax.process_index())[0]
             )
             out = out / f"process_{jax.process_index()}"
-        if (args.tensorboard or args.wandb) and make_sinks is None:
-            raise UsageError("--tensorboard/--wandb need ignt_jax.sinks, which this build lacks")
         run_dir = run(
             config,
             out,

@@ -2,6 +2,7 @@
 
 import csv
 import dataclasses
+import importlib.util
 import json
 import os
 import subprocess
@@ -92,7 +93,8 @@ def test_resume_accepts_a_run_saved_before_a_config_field_existed(tmp_path):
 
 
 def test_run_directory_contents(tmp_path, capsys):
-    out = run(Config(algo="vdn", seeds=2, **TINY), tmp_path / "r", preset="test")
+    tb = importlib.util.find_spec("tensorboardX") is not None  # an optional extra
+    out = run(Config(algo="vdn", seeds=2, **TINY), tmp_path / "r", preset="test", tensorboard=tb)
     said = capsys.readouterr().out.splitlines()
     assert said[0] == (
         "training vdn on mpe:simple_spread {'N': 2} (preset: test), seeds 0-1, 200 env steps "
@@ -110,6 +112,11 @@ def test_run_directory_contents(tmp_path, capsys):
         "ckpt_000000002.msgpack",
     ]
     assert not (out / ".lock").exists()
+    # --tensorboard: event files per seed (ignt_jax.sinks), next to the csv.
+    if not tb:
+        return
+    assert sorted(p.name for p in (out / "tensorboard").iterdir()) == ["seed_0", "seed_1"]
+    assert list((out / "tensorboard" / "seed_0").glob("events.out.tfevents.*"))
     assert json.loads((out / "config.json").read_text())["algo"] == "vdn"
     rows = read_rows(out)
     assert {"seed", "env_steps", "eval_return"} <= set(rows[0])
