@@ -92,18 +92,30 @@ def test_resume_accepts_a_run_saved_before_a_config_field_existed(tmp_path):
         run(config.replace(gamma=0.9), out, resume=True, quiet=True)
 
 
-def test_run_directory_contents(tmp_path, capsys):
+def test_run_directory_contents(tmp_path, capsys, two_seed_metrics):
     tb = importlib.util.find_spec("tensorboardX") is not None  # an optional extra
-    out = run(Config(algo="vdn", seeds=2, **TINY), tmp_path / "r", preset="test", tensorboard=tb)
+    config = Config(algo="vdn_ignt", seeds=2, seed=3, **TINY)
+    out = run(config, tmp_path / "r", preset="test", tensorboard=tb)
     said = capsys.readouterr().out.splitlines()
     assert said[0] == (
-        "training vdn on mpe:simple_spread {'N': 2} (preset: test), seeds 0-1, 200 env steps "
-        "per seed"
+        "training vdn_ignt on mpe:simple_spread {'N': 2} (preset: test), seeds 3-4, 200 env "
+        "steps per seed"
     )
     assert said[1] == f"run directory: {out.resolve()}"
     assert said[2].startswith("compiling")
     assert "env steps 100/200" in said[4] and "ETA" in said[4] and "win rate" not in said[4]
     assert "env steps 200/200" in said[5] and "ETA 0s" in said[5]
+    assert json.loads((out / "config.json").read_text()) == json.loads(json.dumps(config.to_dict()))
+    rows = read_rows(out)
+    assert {"seed", "env_steps", "eval_return"} <= set(rows[0])
+    assert "eval_win_rate" not in rows[0]  # MPE has no wins
+    assert [int(r["seed"]) for r in rows] == [3, 4, 3, 4]
+    assert [int(r["env_steps"]) for r in rows] == [100, 100, 200, 200]
+    # The driver trains exactly as loop.train_seeds does (same config, same metrics).
+    for k, row in enumerate(rows):
+        for name in ("eval_return", "train_return", "loss", "updates"):
+            assert float(row[name]) == float(two_seed_metrics[k // 2][name][k % 2]), name
+    assert (out / "learning_curve.png").stat().st_size > 1000
     # A small policy per evaluation, the latest checkpoint only.
     policies = sorted(p.name for p in (out / "policies").iterdir())
     assert policies == ["policy_000000100.msgpack", "policy_000000200.msgpack"]
@@ -112,19 +124,9 @@ def test_run_directory_contents(tmp_path, capsys):
         "ckpt_000000002.msgpack",
     ]
     assert not (out / ".lock").exists()
-    # --tensorboard: event files per seed (ignt_jax.sinks), next to the csv.
-    if not tb:
-        return
-    assert sorted(p.name for p in (out / "tensorboard").iterdir()) == ["seed_0", "seed_1"]
-    assert list((out / "tensorboard" / "seed_0").glob("events.out.tfevents.*"))
-    assert json.loads((out / "config.json").read_text())["algo"] == "vdn"
-    rows = read_rows(out)
-    assert {"seed", "env_steps", "eval_return"} <= set(rows[0])
-    assert "eval_win_rate" not in rows[0]  # MPE has no wins
-    assert [int(r["seed"]) for r in rows] == [0, 1, 0, 1]
-    assert [int(r["env_steps"]) for r in rows] == [100, 100, 200, 200]
-    assert (out / "learning_curve.png").stat().st_size > 1000
-    assert any((out / "checkpoints").glob("ckpt_*.msgpack"))
+    if tb:  # --tensorboard: event files per seed (ignt_jax.sinks)
+        assert sorted(p.name for p in (out / "tensorboard").iterdir()) == ["seed_3", "seed_4"]
+        assert list((out / "tensorboard" / "seed_3").glob("events.out.tfevents.*"))
 
 
 def test_nan_loss_stops_with_seed_and_update():
