@@ -10,7 +10,6 @@ trials and real concurrent runs are ``slow``.
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import random
@@ -26,22 +25,9 @@ import pytest
 from ignt_jax.config import Config
 from ignt_jax.rundir import RunDirError, RunLock
 from ignt_jax.train import main, run
+from tests.test_train import TINY, read_rows  # the tiny run: 2 chunks of 100 env steps
 
 ROOT = Path(__file__).resolve().parents[1]
-# The tiny run of tests/test_train.py: 2 chunks of 100 env steps, a 16-episode replay.
-TINY = dict(
-    env="mpe:simple_spread",
-    env_params={"N": 2},
-    n_envs=2,
-    batch_size=4,
-    buffer_size=16,
-    eval_interval=100,
-    eval_episodes=2,
-    total_steps=200,
-    target_update_interval=4,
-    hidden_dim=16,
-    transform_hidden=16,
-)
 
 
 def cli_flags(config: dict) -> list[str]:
@@ -87,11 +73,6 @@ def train_cli(
     return subprocess.run(
         command, env=subprocess_env(), timeout=timeout, capture_output=True, text=True, cwd=ROOT
     )
-
-
-def read_rows(run_dir: Path) -> list[dict]:
-    with open(run_dir / "metrics.csv") as f:
-        return list(csv.DictReader(f))
 
 
 def assert_one_line_error(stderr: str, *needles: str) -> None:
