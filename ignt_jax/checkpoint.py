@@ -3,11 +3,13 @@ sidecar).
 
 Layout of a checkpoint directory::
 
-    ckpt_000012000.msgpack   # {"format": 2, "step": ..., "sha256": ..., "body": bytes}
-    ckpt_000012000.json      # {"format": 2, "step": ..., "sha256": ..., "metadata": {...}}
+    ckpt_000012000.msgpack   # {"format": 2, "step", "sha256", "compression", "body": bytes}
+    ckpt_000012000.json      # {"format": 2, "step", "sha256", "compression", "metadata"}
 
-``body`` is the msgpack of ``{"typed_keys": {...}, "state": ...}`` and ``sha256`` its digest,
-recorded in both files. :func:`restore_checkpoint` verifies before it decodes anything: the
+``body`` is the msgpack of ``{"typed_keys": {...}, "state": ...}``, zlib-compressed unless
+``compression`` is ``"none"`` (a replay's padded steps repeat their last observation, which
+compresses well, losslessly), and ``sha256`` the digest of the stored body, recorded in both
+files. :func:`restore_checkpoint` verifies before it decodes anything: the
 digest (one flipped bit anywhere in the state is caught), the step in the file against the step
 in its name (a checkpoint renamed into another's place), and the sidecar's step and digest
 against the msgpack's (a msgpack from another save beside this sidecar). Every failure is a
@@ -29,6 +31,7 @@ import json
 import os
 import re
 import tempfile
+import zlib
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -153,13 +156,15 @@ def save_checkpoint(
     tree: PyTree,
     metadata: Mapping[str, Any],
     keep: int = 1,
+    compress: bool = True,
 ) -> Path:
     """Atomically write ``tree`` (and JSON ``metadata``) as the checkpoint for ``step``.
 
     Keeps the newest ``keep`` checkpoints up to ``step`` and deletes older ones; checkpoints
     of later steps are never touched (they are not this save's predecessors). Everything is
     serialised in memory before any file is touched, so a bad leaf or non-JSON metadata writes
-    nothing. Returns the msgpack path.
+    nothing. ``compress``: zlib at level 1 (fast; most of a replay is padding). Returns the
+    msgpack path.
     """
     if keep < 1:
         raise ValueError(f"keep must be >= 1, got {keep}")
@@ -177,8 +182,10 @@ def save_checkpoint(
 
     state = _map_state(serialization.to_state_dict(tree), encode)
     body = serialization.msgpack_serialize({"typed_keys": typed_keys, "state": state})
+    body = zlib.compress(body, 1) if compress else body
     digest = hashlib.sha256(body).hexdigest()
-    header = {"format": FORMAT_VERSION, "step": step, "sha256": digest}
+    compression = "zlib" if compress else "none"
+    header = {"format": FORMAT_VERSION, "step": step, "sha256": digest, "compression": compression}
     data = serialization.msgpack_serialize(header | {"body": body})
     sidecar = header | {"metadata": dict(metadata)}
     sidecar_bytes = json.dumps(sidecar, indent=2, sort_keys=True).encode()
@@ -271,6 +278,8 @@ def read_verified(path: str | os.PathLike[str]) -> dict[str, Any]:
             "(different step or sha256)"
         )
     try:
+        if payload.get("compression", "none") == "zlib":
+            body = zlib.decompress(body)
         return serialization.msgpack_restore(body)
     except Exception as err:
         raise CheckpointError(f"checkpoint {name} is damaged ({err})") from err

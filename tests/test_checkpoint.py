@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import zlib
 from typing import NamedTuple
 
 import jax
@@ -187,8 +188,18 @@ def test_sidecar_is_readable_json(tmp_path):
         "format": 2,
         "step": 3,
         "sha256": hashlib.sha256(body).hexdigest(),
+        "compression": "zlib",
         "metadata": {"config": {"lr": 1e-3}},
     }
+    assert serialization.msgpack_restore(zlib.decompress(body))["state"]["x"].tolist() == [1, 1]
+
+
+def test_compression_is_lossless_and_shrinks_repeated_padding(tmp_path):
+    padded = {"obs": np.repeat(np.random.default_rng(0).normal(size=(1, 8, 80)), 120, axis=0)}
+    small = save_checkpoint(tmp_path / "z", 1, padded, {})
+    plain = save_checkpoint(tmp_path / "p", 1, padded, {}, compress=False)
+    assert small.stat().st_size < plain.stat().st_size / 10
+    assert_bit_exact(restore_checkpoint(small, padded), padded)
 
 
 def test_default_keeps_only_the_latest_and_never_prunes_later_steps(tmp_path):
@@ -200,7 +211,8 @@ def test_default_keeps_only_the_latest_and_never_prunes_later_steps(tmp_path):
 
 
 def flip_exponent_bit(path, value: np.float32) -> None:
-    """Flip the lowest exponent bit of the stored float32 ``value`` (its last occurrence)."""
+    """Flip the lowest exponent bit of the stored float32 ``value`` (its last occurrence; the
+    checkpoint must be uncompressed for the value to be found)."""
     data = bytearray(path.read_bytes())
     at = data.rfind(value.tobytes())
     assert at >= 0
@@ -208,10 +220,23 @@ def flip_exponent_bit(path, value: np.float32) -> None:
     path.write_bytes(bytes(data))
 
 
-def test_a_flipped_bit_is_refused_naming_the_file(tmp_path):
+def flip_a_bit_of_the_body(path) -> None:
+    """Flip one bit in the middle of the (compressed) stored body."""
+    data = bytearray(path.read_bytes())
+    body = serialization.msgpack_restore(bytes(data))["body"]
+    at = data.find(body) + len(body) // 2
+    data[at] ^= 0x10
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("compress", [False, True])
+def test_a_flipped_bit_is_refused_naming_the_file(tmp_path, compress):
     tree = {"w": jnp.linspace(-1.0, 1.0, 64)}
-    path = save_checkpoint(tmp_path, 7, tree, {})
-    flip_exponent_bit(path, np.float32(1.0))  # the last weight becomes 0.5
+    path = save_checkpoint(tmp_path, 7, tree, {}, compress=compress)
+    if compress:
+        flip_a_bit_of_the_body(path)
+    else:
+        flip_exponent_bit(path, np.float32(1.0))  # the last weight becomes 0.5
     with pytest.raises(ckpt.CheckpointError, match=r"ckpt_000000007\.msgpack is damaged.*sha256"):
         restore_checkpoint(path, tree)
 
