@@ -725,6 +725,12 @@ def config_and_preset(args: argparse.Namespace) -> tuple[Config, str | None]:
         raise UsageError(unknown_name("algo", args.algo, ALGOS))
     preset = None
     if args.resume:
+        extra = [f for f in ("config", "preset", "out", "overwrite") if getattr(args, f)]
+        if extra:
+            raise UsageError(
+                f"--resume {args.resume} continues that run with its own config and directory; "
+                f"drop {', '.join('--' + f for f in extra)}"
+            )
         base = saved_config(Path(args.resume))
         saved = Config.from_dict(base).to_dict()
         changed = sorted(k for k, v in flags.items() if k not in BUDGET_FIELDS and v != saved[k])

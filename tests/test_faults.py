@@ -193,6 +193,8 @@ def test_a_fresh_run_refuses_a_run_directory(tmp_path, capsys, straight_run):
 def test_a_resume_may_change_only_the_budget(capsys, straight_run):
     assert main(["--resume", str(straight_run), "--gamma", "0.9", "--lr", "0.1"]) == 2
     assert_one_line_error(capsys.readouterr().err, "only total_steps may change", "gamma, lr")
+    assert main(["--resume", str(straight_run), "--preset", "mpe", "--out", "x"]) == 2
+    assert_one_line_error(capsys.readouterr().err, "drop --preset, --out")
 
 
 @pytest.mark.slow
