@@ -140,21 +140,24 @@ def human(n: float) -> str:
     return f"{n:.1f} PB"
 
 
-def check(est: MemoryEstimate, limit: int | None, source: str) -> None:
-    """Raise :class:`MemoryLimitError` when ``est.total`` exceeds ``limit`` (None: unknown,
-    accepted). The message names the dominant part's field and every part's size."""
-    if limit is None or est.total <= limit:
-        return
+def advice(est: MemoryEstimate) -> str:
+    """``"lower FIELD (each part's size)"``: the field that sizes the largest part."""
     parts = {
         "buffer_size (the replay buffer)": est.buffer,
         "hidden_dim (parameters and optimiser state)": est.learner,
         "batch_size (one update's working set)": est.working,
     }
     field = max(parts, key=parts.get).split(" ")[0]
-    detail = ", ".join(f"{name} {human(b)}" for name, b in parts.items())
+    return f"lower {field} ({', '.join(f'{name} {human(b)}' for name, b in parts.items())})"
+
+
+def check(est: MemoryEstimate, limit: int | None, source: str) -> None:
+    """Raise :class:`MemoryLimitError` when ``est.total`` exceeds ``limit`` (None: unknown,
+    accepted). The message names the dominant part's field and every part's size."""
+    if limit is None or est.total <= limit:
+        return
     raise MemoryLimitError(
-        f"the run needs about {human(est.total)} but {source} is {human(limit)}: "
-        f"lower {field} ({detail})"
+        f"the run needs about {human(est.total)} but {source} is {human(limit)}: {advice(est)}"
     )
 
 

@@ -211,11 +211,11 @@ class _Session:
         estimated = memory.with_compiled(estimated, chunk_fn)
         memory.check(estimated, limit, source)
         self.say(f"compiled in {time.time() - begun:.0f}s; memory about {human(estimated.total)}")
-        carry = allocating(lambda: shard_seeds(init_fn(keys), sharding))
+        carry = allocating(lambda: shard_seeds(init_fn(keys), sharding), estimated)
         writer = MetricsWriter(out, step_key="chunk")
         if self.resume:
             carry = self.resume_from(out / "checkpoints", carry, sharding, writer)
-        return self.loop(chunk_fn, carry, plan, env, seeds, writer, sinks)
+        return self.loop(chunk_fn, carry, plan, env, seeds, writer, sinks, estimated)
 
     def open_sinks(self) -> list:
         """The TensorBoard / W&B sinks asked for (``ignt_jax.sinks``); a missing optional
@@ -267,7 +267,7 @@ class _Session:
             self.say(f"note: {note}")
         return carry
 
-    def loop(self, chunk_fn, carry, plan, env, seeds, writer, sinks):
+    def loop(self, chunk_fn, carry, plan, env, seeds, writer, sinks, estimated):
         """Run the chunks, logging, checking and checkpointing each ``-> final carry`` (None
         when ``stop_after`` stopped it early)."""
         config, out = self.config, self.out
@@ -277,7 +277,7 @@ class _Session:
         final = carry  # donated to the first chunk: only ``final`` is live after the loop
         chunks = run_chunks(chunk_fn, carry, config, plan)
         while True:
-            done = allocating(lambda: next(chunks, None))
+            done = allocating(lambda: next(chunks, None), estimated)
             if done is None:
                 return final
             final = done.carry
@@ -338,15 +338,19 @@ def compile_chunk(step, shapes, sharding):
     return jax.jit(vmap_seeds(step), donate_argnums=0).lower(shapes).compile()
 
 
-def allocating(fn):
+def allocating(fn, estimated: memory.MemoryEstimate):
     """``fn()``, synchronised, with an out-of-memory failure raised as a one-line
-    :class:`MemoryLimitError` instead of a traceback (or a wait on a result never made)."""
+    :class:`MemoryLimitError` naming the field to lower, instead of a traceback (or a wait on
+    a result never made)."""
     try:
         return jax.block_until_ready(fn())
     except Exception as err:
         if memory.is_allocation_failure(err):
             first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise MemoryLimitError(f"out of memory: {first[:300]}") from None
+            raise MemoryLimitError(
+                f"out of memory ({first[:200]}); the run needs about {human(estimated.total)}: "
+                f"{memory.advice(estimated)}"
+            ) from None
         raise
 
 
