@@ -111,15 +111,16 @@ def run(
     :data:`BUDGET_FIELDS` only). A fresh run refuses a non-empty ``out_dir`` unless
     ``overwrite``. The run's memory is estimated before anything is allocated and refused
     above ``max_memory`` bytes (default: the free memory). ``render`` writes ``episode.gif``,
-    a greedy episode of the first seed's final policy (MPE envs). A failed start removes the
-    directory it created.
+    a greedy episode of the first seed's final policy (MPE envs). A run that fails before its
+    first checkpoint removes the directory it created.
     """
     out = Path(out_dir)
     check_int_ranges(config)
     try:
         env = envs.make(config.env, **config.env_params)
     except ValueError as err:
-        raise UsageError(suggest_env(config.env) or str(err)) from None
+        where = "" if str(err).startswith("env ") else f"env_params of {config.env!r}: "
+        raise UsageError(suggest_env(config.env) or f"{where}{err}") from None
     if render:
         try:
             check_renderable(env)  # before training, not after it
