@@ -137,6 +137,10 @@ class WandbSink:
     def close(self) -> None:
         for run in self.runs.values():
             run.finish()
+        if self.runs:
+            # finish() can return before W&B's service has written every record of the run
+            # files (seen under load); teardown waits for it, as wandb does at exit.
+            self._wandb.teardown()
         self.runs.clear()
 
 
