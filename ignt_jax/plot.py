@@ -1,7 +1,7 @@
 """Draw several runs' learning curves in one figure (the paper's Figs. 2-3).
 
     python -m ignt_jax.plot RUN_DIR... --out FIG.png [--metric eval_return|eval_win_rate]
-                            [--random R] [--title T] [--spread minmax|std]
+                            [--random R|auto] [--title T] [--spread minmax|std]
 
 One colour per run, legend = the run's algorithm; each run's seeds are aligned on env steps
 (interpolated), drawn as their mean, a band and thin lines (:mod:`ignt_jax.plotting`).
@@ -10,9 +10,50 @@ One colour per run, legend = the run's algorithm; each run's seeds are aligned o
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
 from ignt_jax.plotting import plot_runs
+
+AUTO = "auto"
+RANDOM_EPISODES = 256
+
+
+def parse_random(text: str) -> float | str:
+    if text == AUTO:
+        return AUTO
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is neither a number nor 'auto'") from None
+
+
+def random_level(run_dirs, metric: str, episodes: int = RANDOM_EPISODES, seed: int = 0) -> float:
+    """The uniformly random policy's ``metric`` (``eval_return`` or ``eval_win_rate``) on the
+    env every run in ``run_dirs`` trained on (their ``config.json``)."""
+    import jax
+
+    import envs
+    from ignt_jax.evaluate import evaluate_random
+
+    found = set()
+    for d in map(Path, run_dirs):
+        config = d / "config.json"
+        if not config.is_file():
+            raise FileNotFoundError(f"--random auto: no config.json in {d}")
+        saved = json.loads(config.read_text())
+        found.add((saved["env"], json.dumps(saved.get("env_params", {}), sort_keys=True)))
+    if len(found) != 1:
+        raise ValueError(f"--random auto: the runs are on different envs: {sorted(found)}")
+    name, params = found.pop()
+    result = evaluate_random(
+        envs.make(name, **json.loads(params)), episodes, jax.random.PRNGKey(seed)
+    )
+    key = "win_rate" if metric.endswith("win_rate") else "mean_return"
+    if key not in result:
+        raise ValueError(f"--random auto: {name} reports no {metric}")
+    return float(result[key])
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,7 +70,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="the column to plot (default: eval_return)",
     )
     parser.add_argument(
-        "--random", type=float, help="a random policy's level, drawn as a dashed line"
+        "--random",
+        type=parse_random,
+        metavar="R|auto",
+        help="a random policy's level, drawn as a dashed line; 'auto' measures it on the "
+        "runs' env (256 uniformly random episodes)",
     )
     parser.add_argument("--title", help="figure title (default: the runs' env names)")
     parser.add_argument(
@@ -44,7 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        out = plot_runs(args.run_dirs, args.out, args.metric, args.random, args.title, args.spread)
+        random = args.random
+        if random == AUTO:
+            random = random_level(args.run_dirs, args.metric)
+        out = plot_runs(args.run_dirs, args.out, args.metric, random, args.title, args.spread)
     except (FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -118,3 +118,16 @@ def test_runs_of_one_algorithm_are_told_apart_and_random_is_in_the_legend(tmp_pa
     assert labels == [*(f"{g} (2 seeds)" for g in groups), "random policy (-1)"]
     colors = {line.get_color() for line in ax.lines[::3][:3]}
     assert len(colors) == 3  # one colour per run
+
+
+def test_random_auto_measures_the_runs_env(tmp_path):
+    from ignt_jax.plot import random_level
+
+    runs = [smac_like_run(tmp_path / name) for name in ("a", "b")]
+    for run in runs:  # both trained on QTRAN's matrix game: uniform play averages the payoffs
+        (run / "config.json").write_text(json.dumps({"algo": "qmix", "env": "games:matrix"}))
+    assert random_level(runs, "eval_return", episodes=4096) == pytest.approx(-40 / 9, abs=0.4)
+    (runs[1] / "config.json").write_text(json.dumps({"algo": "qmix", "env": "mpe:simple_spread"}))
+    with pytest.raises(ValueError, match="different envs"):
+        random_level(runs, "eval_return")
+    assert main([str(runs[0]), "--out", str(tmp_path / "f.png"), "--random", "auto"]) == 0
