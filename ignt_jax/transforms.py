@@ -111,6 +111,55 @@ def _conditioning_parts(weights: dict[str, Array], cond: Array) -> tuple[dict, A
     return weights | {"w1": weights["w1"][..., :n_slot_rows, :]}, parts
 
 
+def _onehot_first_pass(
+    weights: dict[str, Array],
+    agents: np.ndarray,
+    others: np.ndarray,
+    u: Array,
+    index: Array,
+    cond_parts: Array | None,
+) -> tuple[Array, Array]:
+    """The first pass of the bijections on a one-hot ``u = one_hot(index)`` (``index [..., N]``
+    int), unrolled: ``-> (u after the pass, its log_det)``, equal to the scan's.
+
+    In the first pass the context of ``f_j`` holds the slots already changed (real vectors)
+    and the slots not yet visited, still the one-hot inputs. ``one_hot(k) @ W = W[k]``, so the
+    latter's part of the first layer is a row gather (``O(H)`` per slot instead of the
+    ``O(d·H)`` of a matmul); only the changed slots are multiplied. The unrolled loop gives
+    each bijection its own static split (compile time grows with ``N``, the work does not).
+    """
+    axis = u.ndim - 2
+    log_det = jnp.zeros(u.shape[:-2], u.dtype)
+    d = u.shape[-1]
+    visited: list[int] = []
+    for j, i in enumerate(agents):
+        w = jax.tree.map(lambda a, j=j: a[j], weights)
+        w1 = jnp.concatenate([w["w1"][0], w["w1"][1]], axis=-1)  # [(N-1)d, 2H]
+        w1 = w1.reshape(len(others[i]), d, w1.shape[-1])  # per context slot
+        dense_pos = [p for p, k in enumerate(others[i]) if k in visited]
+        gathered = sum(
+            jnp.take(w1[p], index[..., k], axis=0)
+            for p, k in enumerate(others[i])
+            if k not in visited
+        )
+        extra = gathered if cond_parts is None else gathered + cond_parts[j]
+        if dense_pos:
+            rows = np.concatenate([np.arange(p * d, (p + 1) * d) for p in dense_pos])
+            w = w | {"w1": w["w1"][:, rows, :]}
+            c = _context(u, np.array([others[i][p] for p in dense_pos]))
+        else:  # nothing changed yet: the whole first layer is the gather
+            w = w | {"w1": w["w1"][:, :0, :]}
+            c = jnp.zeros((*u.shape[:-2], 0), u.dtype)
+        s, t = _scale_shift(w, c, extra)
+        ui = jax.lax.index_in_dim(u, int(i), axis, keepdims=False)
+        u = jax.lax.dynamic_update_index_in_dim(
+            u, (ui * jnp.exp(s) + t).astype(u.dtype), int(i), axis
+        )
+        log_det = log_det + jnp.sum(s, axis=-1)
+        visited.append(int(i))
+    return u, log_det
+
+
 def _flow(
     weights: dict[str, Array],
     agents: Array,
@@ -118,13 +167,35 @@ def _flow(
     u: Array,
     cond: Array | None,
     reverse: bool,
+    index: Array | None = None,
 ) -> tuple[Array, Array]:
-    """Run the bijections (``reverse=True``: their inverses, last first); ``-> (u', log_det)``."""
+    """Run the bijections (``reverse=True``: their inverses, last first); ``-> (u', log_det)``.
+
+    ``index [..., N]`` (forward only): ``u`` is ``one_hot(index)``, and the first pass runs as
+    :func:`_onehot_first_pass`; the later passes (if any) run under the scan."""
     axis = u.ndim - 2
+    others_np = np.asarray(others)
     others = jnp.asarray(others)
     cond_parts = None
     if cond is not None:
         weights, cond_parts = _conditioning_parts(weights, cond)
+    ld_first = None
+    if index is not None and not reverse:
+        n = u.shape[-2]
+        head = jax.tree.map(lambda a: a[:n], weights)
+        u, ld_first = _onehot_first_pass(
+            head,
+            np.asarray(agents)[:n],
+            others_np,
+            u,
+            index,
+            None if cond_parts is None else cond_parts[:n],
+        )
+        if len(agents) == n:
+            return u, ld_first
+        weights = jax.tree.map(lambda a: a[n:], weights)
+        agents = np.asarray(agents)[n:]
+        cond_parts = None if cond_parts is None else cond_parts[n:]
 
     def body(carry, xs):
         v, log_det = carry
@@ -138,7 +209,7 @@ def _flow(
         v = jax.lax.dynamic_update_index_in_dim(v, new.astype(v.dtype), i, axis)
         return (v, log_det + ld), None
 
-    log_det0 = jnp.zeros(u.shape[:-2], u.dtype)
+    log_det0 = jnp.zeros(u.shape[:-2], u.dtype) if ld_first is None else ld_first
     (u, log_det), _ = jax.lax.scan(
         body, (u, log_det0), (weights, agents, cond_parts), reverse=reverse
     )
@@ -203,14 +274,24 @@ class IGNT(nn.Module):
                 )
         return u, cond
 
-    def __call__(self, u: Array, cond: Array | None = None) -> tuple[Array, Array]:
-        """``F(u)``: ``-> (ũ [..., N, d], log_det [...])``; ``log_det`` is 0 up to rounding."""
+    def __call__(
+        self, u: Array, cond: Array | None = None, index: Array | None = None
+    ) -> tuple[Array, Array]:
+        """``F(u)``: ``-> (ũ [..., N, d], log_det [...])``; ``log_det`` is 0 up to rounding.
+
+        ``index [..., N]`` (optional, int): the caller's promise that ``u`` is
+        ``one_hot(index, d)`` (discrete actions); the first pass then gathers rows of the
+        first layers instead of multiplying one-hot vectors (same value, less work).
+        """
         u, cond = self._check(u, cond)
         if self.identity:
             return u, jnp.zeros(u.shape[:-2], u.dtype)
         weights = self._weights(0 if cond is None else cond.shape[-1])
         _, agents = agent_sequence(self.n_agents, self.passes, self.order)
-        return _flow(weights, agents, others_index(self.n_agents), u, cond, reverse=False)
+        if index is not None:
+            index = jnp.broadcast_to(jnp.asarray(index, jnp.int32), u.shape[:-1])
+        others = others_index(self.n_agents)
+        return _flow(weights, agents, others, u, cond, reverse=False, index=index)
 
     def inverse(self, u_tilde: Array, cond: Array | None = None) -> Array:
         """``F^{-1}(ũ)``: ``[..., N, d] -> [..., N, d]``."""

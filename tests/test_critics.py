@@ -140,3 +140,43 @@ def test_alternatives_are_the_joint_values_of_each_switched_action(algo, conditi
     own = jnp.stack([value.qs[i, :, :, i] for i in range(n)])  # [N, A, B]
     np.testing.assert_allclose(q_alt, jnp.moveaxis(value.q_jt, 2, 0), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(own_q, jnp.moveaxis(own, 2, 0), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("algo", ["qmix_ignt", "fop_ignt"])
+def test_onehot_gathers_leave_the_losses_and_gradients_unchanged(algo, monkeypatch):
+    """The transform's row gathers for one-hot actions (``onehot_index``) against the plain
+    matmuls (``onehot_index`` returning None, the formula before): the same losses, metrics
+    and gradients on a fixed batch, with a transform away from the identity."""
+    import ignt_jax.algos.mac as mac
+
+    env = CountdownEnv(max_steps=4, terminate_at=None)
+    config = Config(algo=algo, env="inline", **SMALL)
+    _, learner, episodes = learner_and_batch(config, env)
+    transform = learner.params["critic"]["transform"]["params"]
+    rng = np.random.default_rng(0)
+    transform = {k: v + 0.3 * rng.standard_normal(v.shape) for k, v in transform.items()}
+    params = learner.params | {
+        "critic": learner.params["critic"] | {"transform": {"params": transform}}
+    }
+    nets, ep = make_nets(config, env), time_major(episodes)
+
+    def loss(p):
+        return mac_losses(
+            nets,
+            config,
+            target_entropy(config, env),
+            p,
+            p["critic"],
+            ep,
+            jax.random.PRNGKey(4),
+            jnp.int32(0),
+        )
+
+    (value, metrics), grads = jax.value_and_grad(loss, has_aux=True)(params)
+    monkeypatch.setattr(mac, "onehot_index", lambda nets, u: None)
+    (value_mm, metrics_mm), grads_mm = jax.value_and_grad(loss, has_aux=True)(params)
+    np.testing.assert_allclose(value, value_mm, rtol=1e-5)
+    for k in metrics:
+        np.testing.assert_allclose(metrics[k], metrics_mm[k], rtol=1e-4, atol=1e-6, err_msg=k)
+    for a, b in zip(jax.tree.leaves(grads), jax.tree.leaves(grads_mm)):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)

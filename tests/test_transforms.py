@@ -283,3 +283,27 @@ def test_vdn_critic_with_ignt_represents_the_matrix_game():
         mse[identity] = float(fit(jax.random.key(0, impl="rbg")))
     assert mse[False] < 0.05
     assert mse[True] > 40.0
+
+
+@pytest.mark.parametrize("n,d,passes,order,cond_dim", CASES)
+def test_onehot_row_gathers_equal_the_matmuls(n, d, passes, order, cond_dim):
+    """``index`` (u = one_hot(index)): the first pass gathers first-layer rows for the slots it
+    has not changed yet; ``F(u)``, ``log_det`` and every parameter's gradient are those of
+    the plain matmuls."""
+    module, params, _, _ = _setup(n, d, passes, order, cond_dim, batch=(3, 2))
+    index = jnp.asarray(np.random.default_rng(5).integers(0, d, (3, 2, n)), jnp.int32)
+    u = jax.nn.one_hot(index, d)
+    cond = _normal(7, (3, 1, cond_dim)) if cond_dim else None  # shared over an axis
+    weight = _normal(8, (3, 2, n, d))
+
+    def loss(p, idx):
+        ut, log_det = module.apply(p, u, cond, idx)
+        return jnp.sum(weight * jnp.tanh(ut)) + jnp.sum(log_det), (ut, log_det)
+
+    (value_mm, (ut_mm, ld_mm)), grad_mm = jax.value_and_grad(loss, has_aux=True)(params, None)
+    (value_g, (ut_g, ld_g)), grad_g = jax.value_and_grad(loss, has_aux=True)(params, index)
+    np.testing.assert_allclose(ut_g, ut_mm, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(ld_g, ld_mm, atol=1e-5)
+    np.testing.assert_allclose(value_g, value_mm, rtol=1e-5, atol=1e-5)
+    for a, b in zip(jax.tree.leaves(grad_g), jax.tree.leaves(grad_mm)):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)

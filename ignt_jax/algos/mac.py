@@ -160,12 +160,20 @@ def init_params(nets: MACNets, key: Array, obs_dim: int, state_dim: int, n_criti
 
 
 # ----- the critic -------------------------------------------------------------------------
+def onehot_index(nets: MACNets, u: Array) -> Array | None:
+    """The action indices of one-hot ``u [..., N, A]`` (discrete) for the transform's row
+    gathers (``IGNT``'s ``index``), None for continuous actions. Every discrete ``u`` of
+    IGNT-MAC is a one-hot joint action, so this is exact."""
+    return jnp.argmax(u, axis=-1) if nets.discrete else None
+
+
 def joint_value(
     nets: MACNets, critic: dict, features: Array, u: Array, state: Array, vs: Array | None = None
 ) -> JointValue:
-    """``Q_jt(τ, F(u))``: ``features [..., N, H]``, ``u [..., N, w]``, ``state [..., S]``."""
+    """``Q_jt(τ, F(u))``: ``features [..., N, H]``, ``u [..., N, w]`` (one-hot when discrete),
+    ``state [..., S]``."""
     cond = state if nets.condition_on_state else None
-    u_tilde, log_det = nets.transform.apply(critic["transform"], u, cond)
+    u_tilde, log_det = nets.transform.apply(critic["transform"], u, cond, onehot_index(nets, u))
     qs = nets.utility.apply(critic["utility"], features, u_tilde)
     q_jt, v = nets.mixer.apply(critic["mixer"], qs, state, features, u_tilde, vs)
     return JointValue(q_jt=q_jt, v=v, qs=qs, log_det=log_det)
@@ -204,7 +212,7 @@ def own_action_values(
     feats_shared = features[..., None, None, :, :]  # [..., 1, 1, N, H]
     state_shared = state[..., None, None, :]  # [..., 1, 1, S]
     cond = state_shared if nets.condition_on_state else None
-    u_tilde, _ = nets.transform.apply(critic["transform"], alt, cond)
+    u_tilde, _ = nets.transform.apply(critic["transform"], alt, cond, onehot_index(nets, alt))
     qs_alt = nets.utility.apply(critic["utility"], feats_shared, u_tilde)  # [..., N, A, N]
     own_q = jnp.einsum("...iaj,ij->...ia", qs_alt, jnp.eye(n, dtype=qs_alt.dtype))
     vs = soft_value(own_q, alpha, avail)
