@@ -61,6 +61,7 @@ def fields_for(preset_name: str, algo: str, env: str, chunk_iterations: int, **o
     import envs
     from ignt_jax.config import preset
 
+    overrides = {k: v for k, v in overrides.items() if v is not None}
     base = preset(preset_name, algo=algo, env=env, **overrides)
     limit = envs.make(env, **base.env_params).max_steps
     return base.replace(
@@ -164,10 +165,11 @@ def ratios_report(args: argparse.Namespace) -> dict[str, Any]:
         table[env], raw[env] = {}, {}
         chunk = args.chunk_iterations or RATIO_CHUNK_ITERATIONS[env]
         for x in args.groups:
-            variants = {x: fields_for(preset_name, x, env, chunk)}
+            buf = {"buffer_size": args.buffer_size}
+            variants = {x: fields_for(preset_name, x, env, chunk, **buf)}
             for est in args.estimators:
                 variants[f"{x}_ignt:{est}"] = fields_for(
-                    preset_name, f"{x}_ignt", env, chunk, actor_estimator=est
+                    preset_name, f"{x}_ignt", env, chunk, actor_estimator=est, **buf
                 )
             spec = {"variants": variants, "rounds": args.rounds, "warmup": args.warmup}
             _log(f"{env} {x}: {', '.join(variants)}")
@@ -202,7 +204,7 @@ def hours_report(args: argparse.Namespace) -> dict[str, Any]:
         table[env], raw[env] = {}, {}
         for algo in args.algos:
             for seeds in args.seeds:
-                over = {"seeds": seeds}
+                over = {"seeds": seeds, "buffer_size": args.buffer_size}
                 if algo.endswith(("_ignt", "_mac")) and args.estimator:
                     over["actor_estimator"] = args.estimator
                 variants = {
@@ -254,6 +256,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--chunk-iterations", type=int, default=None, help="default: 2 (hours), per env (ratios)"
     )
     p.add_argument("--timeout", type=float, default=1800.0, help="seconds per child process")
+    p.add_argument(
+        "--buffer-size",
+        type=int,
+        default=None,
+        help="replay capacity (default: the preset's); a short timing run stores fewer "
+        "episodes than either, so a smaller one changes nothing but the memory",
+    )
     p.add_argument("--out")
     return p
 
@@ -273,7 +282,14 @@ def main(argv: list[str] | None = None) -> int:
         "mode": "hours_table" if args.hours_table else "ratios",
         "settings": {
             k: getattr(args, k)
-            for k in ("rounds", "warmup", "chunk_iterations", "estimators", "estimator")
+            for k in (
+                "rounds",
+                "warmup",
+                "chunk_iterations",
+                "estimators",
+                "estimator",
+                "buffer_size",
+            )
         }
         | {"eval_episodes": EVAL_EPISODES, "cpu_count": os.cpu_count()},
         "wall_s": round(time.time() - start),
