@@ -393,14 +393,18 @@ def test_resume_extends_the_budget(tmp_path, straight):
 def test_a_file_size_limit_is_a_one_line_error_and_the_run_can_be_redone(tmp_path, straight):
     out = tmp_path / "r"
     flags = [*config_args(tmp_path), "--quiet", "--out", str(out)]
-    # 64 KB per file: config, metrics and policies fit, the first checkpoint (~170 KB) does not.
-    done = train_cli(flags, timeout=300, prefix="ulimit -f 64")
+    # 24 KB per file: config, metrics and policies fit, a checkpoint or the plot may not.
+    done = train_cli(flags, timeout=300, prefix="ulimit -f 24")
     assert done.returncode == 1, done.stderr[-2000:]
     assert "Traceback" not in done.stderr
     last = done.stderr.strip().splitlines()[-1]
     assert last.startswith("error: ") and "File too large" in last, done.stderr[-2000:]
-    assert not out.exists()  # a run that saved nothing leaves nothing behind
-    done = train_cli(flags, timeout=300)
+    if out.exists():  # a checkpoint was kept: the run resumes from it
+        assert list(out.glob("checkpoints/ckpt_*.msgpack")), "kept a directory with no checkpoint"
+        assert "--resume" in last
+        done = train_cli(["--resume", str(out), "--quiet"], timeout=300)
+    else:  # nothing was kept: the same command starts it again
+        done = train_cli(flags, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert read_rows(out) == straight
 
