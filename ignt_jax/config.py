@@ -36,6 +36,22 @@ class ConfigError(ValueError):
     """A bad configuration value; the message names the field and what is allowed."""
 
 
+# The allowed values of every field that takes one of a few (validated below; the CLI's
+# --help lists them).
+CHOICES: dict[str, tuple] = {
+    "algo": ALGOS,
+    "optimizer": ("rmsprop", "adam"),
+    "alpha_mode": ("anneal", "auto"),
+    "init": ("torch", "flax"),
+    "actor_estimator": ACTOR_ESTIMATORS,
+    "transform": ("ignt", "identity"),
+    "transform_order": ("forward", "reverse", "alternate"),
+    "execute": ("decentralised", "transformed"),
+    "critics": (0, 1, 2),
+    "fop_soft_values": ("all", "available"),
+}
+
+
 @dataclass(frozen=True)
 class Config:
     # ----- what to run
@@ -236,31 +252,36 @@ def _validate(c: Config) -> None:
         c.target_entropy_scale,
         "in (0, 1]",
     )
-    _check(c.critics in (0, 1, 2), "critics", c.critics, "0 (the algorithm's reference), 1 or 2")
+    _check(
+        c.critics in CHOICES["critics"],
+        "critics",
+        c.critics,
+        "0 (the algorithm's reference), 1 or 2",
+    )
     _check(
         c.family != "value" or c.critics in (0, 1),
         "critics",
         c.critics,
         f"0 or 1 for {c.algo!r} (a value-based method trains one Q-network)",
     )
-    _check(c.optimizer in ("rmsprop", "adam"), "optimizer", c.optimizer, "'rmsprop' or 'adam'")
-    _check(c.alpha_mode in ("anneal", "auto"), "alpha_mode", c.alpha_mode, "'anneal' or 'auto'")
-    _check(c.init in ("torch", "flax"), "init", c.init, "'torch' or 'flax'")
+    _check(c.optimizer in CHOICES["optimizer"], "optimizer", c.optimizer, "'rmsprop' or 'adam'")
+    _check(c.alpha_mode in CHOICES["alpha_mode"], "alpha_mode", c.alpha_mode, "'anneal' or 'auto'")
+    _check(c.init in CHOICES["init"], "init", c.init, "'torch' or 'flax'")
     _check(
         c.actor_estimator in ACTOR_ESTIMATORS,
         "actor_estimator",
         c.actor_estimator,
         f"one of {', '.join(ACTOR_ESTIMATORS)}",
     )
-    _check(c.transform in ("ignt", "identity"), "transform", c.transform, "'ignt' or 'identity'")
+    _check(c.transform in CHOICES["transform"], "transform", c.transform, "'ignt' or 'identity'")
     _check(
-        c.transform_order in ("forward", "reverse", "alternate"),
+        c.transform_order in CHOICES["transform_order"],
         "transform_order",
         c.transform_order,
         "'forward', 'reverse' or 'alternate'",
     )
     _check(
-        c.execute in ("decentralised", "transformed"),
+        c.execute in CHOICES["execute"],
         "execute",
         c.execute,
         "'decentralised' (each agent's own action) or 'transformed' (the joint action F(u))",
@@ -285,7 +306,7 @@ def _validate(c: Config) -> None:
         f"in [0, buffer_size ({c.buffer_size})]",
     )
     _check(
-        c.fop_soft_values in ("all", "available"),
+        c.fop_soft_values in CHOICES["fop_soft_values"],
         "fop_soft_values",
         c.fop_soft_values,
         "'all' (the FOP release) or 'available'",

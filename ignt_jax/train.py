@@ -46,7 +46,15 @@ from ignt_jax.checkpoint import (
     list_checkpoints,
     load_metadata,
 )
-from ignt_jax.config import ALGOS, PRESETS, Config, ConfigError, default_preset, preset
+from ignt_jax.config import (
+    ALGOS,
+    CHOICES,
+    PRESETS,
+    Config,
+    ConfigError,
+    default_preset,
+    preset,
+)
 from ignt_jax.episode_gif import check_renderable, write_episode_gif
 from ignt_jax.loop import env_has_win, make_train, run_chunks, seed_keys, vmap_seeds
 from ignt_jax.memory import MemoryLimitError, available_bytes, human
@@ -465,15 +473,6 @@ def plot(out: Path) -> None:
 
 # ----- command line -----------------------------------------------------------------------
 # The values a string (or small integer) field takes, for --help; Config validates them.
-CHOICES = {
-    "algo": ALGOS,
-    "optimizer": ("rmsprop", "adam"),
-    "alpha_mode": ("anneal", "auto"),
-    "transform": ("ignt", "identity"),
-    "transform_order": ("forward", "reverse", "alternate"),
-    "execute": ("decentralised", "transformed"),
-    "critics": (0, 1, 2),
-}
 LISTS = ("algos", "envs", "presets")
 
 
