@@ -1,4 +1,4 @@
-"""The environment interface shared by every env family (DESIGN.md section 3).
+"""The environment interface shared by every env family (docs/design.md §3).
 
 An environment is an immutable object holding static parameters; its functions are pure and
 jittable. Every per-agent quantity has a leading agent axis ``[N, ...]``.

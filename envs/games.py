@@ -1,4 +1,4 @@
-"""Small one-step cooperative games (DESIGN.md section 3.3): exact tests of the core claim.
+"""Small one-step cooperative games (docs/design.md §3.1): exact tests of the core claim.
 
 * ``games:matrix`` — QTRAN's non-monotonic matrix game. Two agents pick rows/columns of
   ``payoff`` (default ``[[8, -12, -12], [-12, 0, 0], [-12, 0, 0]]``); the team reward is the
@@ -9,9 +9,9 @@
       r(u) = max( 10 · exp(-|u - (5, 5)|² / (2 · 1²)),      # global: narrow, height 10
                    5 · exp(-|u + (5, 5)|² / (2 · 4²)) )      # local: wide, height 5
 
-  (heights, centres and widths are constructor parameters). DESIGN.md's "local 0" is read as
-  a local optimum that is clearly worse than the global one: a bump of height 0 would not
-  be an optimum at all, so the local bump has height 5. Normalised gradient ascent from a
+  (heights, centres and widths are constructor parameters). The local bump has height 5: a
+  local optimum clearly worse than the global one (a bump of height 0 would not be an
+  optimum at all). Normalised gradient ascent from a
   20x20 grid of starts over the box ends at the local bump from ~85% of them and at the
   global one from ~15% (every start within 3.5 of ``(5, 5)``, and a few beyond it on the far
   side, where both bumps are nearly flat).

@@ -1,4 +1,4 @@
-"""A host-side PettingZoo ``ParallelEnv`` over any of our envs (DESIGN.md section 3).
+"""A host-side PettingZoo ``ParallelEnv`` over any of our envs (docs/design.md §3).
 
 Agent names come from ``env.agent_names`` when the env has them (MPE2's names for MPE), else
 ``agent_0 .. agent_{N-1}``. Spaces are gymnasium spaces at each agent's true size (padding

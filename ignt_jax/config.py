@@ -1,6 +1,6 @@
 """The experiment configuration: one typed, frozen, validated dataclass.
 
-Defaults are PyMARL's SMAC hyperparameters (DESIGN.md section 5) except where a field says
+Defaults are PyMARL's SMAC hyperparameters (docs/design.md §6.5) except where a field says
 otherwise. Static, shape-deciding values live here; nothing is written back into a config
 during training (derived values are properties).
 """

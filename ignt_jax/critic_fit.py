@@ -3,7 +3,7 @@
 On a one-step game the soft critic's target is the reward itself, so how well ``Q_jt(τ, F(u))``
 can match ``r(u)`` on uniformly random joint actions shows what a critic structure can
 represent: with the identity transform a VDN-structured critic is additive and cannot fit the
-non-monotonic matrix game; with IGNT it can (what relaxing IGM means, DESIGN.md section 3.3).
+non-monotonic matrix game; with IGNT it can (what relaxing IGM means, docs/design.md §3.1).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``make_train``: the whole training loop as two pure functions (DESIGN.md section 6).
+"""``make_train``: the whole training loop as two pure functions (docs/design.md §5).
 
 ``init(key) -> TrainCarry`` and ``step(carry) -> (carry, metrics)``, where one ``step`` is a
 chunk of ``iterations`` iterations under ``lax.scan`` — roll out ``n_envs`` episodes, insert

@@ -1,4 +1,4 @@
-"""Value mixers (VDN, QMIX, QTRAN-base, FOP), QTRAN's losses and the soft value (DESIGN.md 5).
+"""Value mixers (VDN, QMIX, QTRAN-base, FOP), QTRAN's losses and the soft value (docs/design.md §6.2).
 
 Every module broadcasts over any leading batch dims ``...`` (time, batch, seeds), so that one
 call mixes a whole ``[T, B, ...]`` batch. Individual utilities enter as ``qs [..., N]``; in the
@@ -185,7 +185,7 @@ class FOPMixer(nn.Module):
     """FOP's mixer, as in the FOP release (liyheng/FOP ``FOPMixer``, last commit)::
 
         Q_tot = Σ_i (λ_i(s, u) - 1) · sg(Q_i - V_i) + Σ_i Q_i + V(s)
-              = Σ_i λ_i (Q_i - V_i) + Σ_i V_i + V(s)          (in value; DESIGN.md 5)
+              = Σ_i λ_i (Q_i - V_i) + Σ_i V_i + V(s)          (in value; docs/design.md §6.2)
         λ_i(s, u) = Σ_h (|k_h(s)| + 1e-10) · σ(a_h(s))_i · σ(b_h(s ‖ u))_i   ≥ 0
 
     with ``k_h: Dense(1)``, ``a_h: Dense(N)``, ``b_h: Dense(N)`` per head (``u`` the flattened

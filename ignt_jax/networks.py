@@ -53,7 +53,7 @@ class Utility(nn.Module):
 
     ``features [..., F]`` (the critic GRU's output for agent i) and ``action [..., d]`` ->
     ``[...]``, the two broadcasting against each other. Discrete actions enter as
-    (transformed) one-hot vectors (DESIGN.md section 5).
+    (transformed) one-hot vectors (docs/design.md §6.4).
     """
 
     hidden_dim: int
@@ -125,7 +125,7 @@ def tanh_gaussian_sample(key: Array, mean: Array, log_std: Array) -> tuple[Array
     """Reparameterised sample of a tanh-squashed Gaussian.
 
     Returns ``(pre_squash u [..., d], log π(tanh u) [...])``: the critic sees the pre-squash
-    sample (DESIGN.md section 5) and the density includes the tanh correction.
+    sample (docs/design.md §6.4) and the density includes the tanh correction.
     """
     std = jnp.exp(log_std)
     u = mean + std * jax.random.normal(key, mean.shape)

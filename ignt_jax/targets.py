@@ -1,4 +1,4 @@
-"""TD(λ) targets over padded, time-major episode batches (DESIGN.md section 5).
+"""TD(λ) targets over padded, time-major episode batches (docs/design.md §6.1).
 
 Every array is time-major, ``[T, ...]`` (any trailing batch dims). ``next_values[t]`` is the
 (target) value of the state reached *after* step ``t``, ``V(s_{t+1})``: a soft value, a

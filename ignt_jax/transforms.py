@@ -305,7 +305,7 @@ class IGNT(nn.Module):
 
 
 def forward(params: Any, module: IGNT, u: Array, cond: Array | None = None) -> tuple[Array, Array]:
-    """``module.apply(params, u, cond)``: ``-> (ũ, log_det)`` (DESIGN.md section 4)."""
+    """``module.apply(params, u, cond)``: ``-> (ũ, log_det)`` (docs/design.md §6.3)."""
     return module.apply(params, u, cond)
 
 

@@ -1,4 +1,4 @@
-"""The env contract (DESIGN.md section 3) for every registered env, and the base-class rules
+"""The env contract (docs/design.md §3) for every registered env, and the base-class rules
 (flags, auto-reset, out-of-range actions) on a tiny inline env."""
 
 from __future__ import annotations

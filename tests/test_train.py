@@ -178,7 +178,7 @@ def test_nan_is_detected_inside_the_compiled_loop():
 
 
 def test_four_vmapped_seeds_finish_in_a_subprocess(tmp_path):
-    """Guards against the XLA CPU hang of old jax in vmapped loops (DESIGN.md section 8)."""
+    """Guards against the XLA CPU hang of old jax in vmapped loops (docs/design.md §8)."""
     code = (
         "from ignt_jax.config import Config; from ignt_jax.train import run;"
         f"run(Config(algo='vdn_ignt', seeds=4, **{TINY!r}), {str(tmp_path / 'r')!r}, quiet=True)"

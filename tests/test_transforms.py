@@ -1,4 +1,4 @@
-"""Contract tests for the IGNT transform (DESIGN.md section 4, paper Eq. 8)."""
+"""Contract tests for the IGNT transform (docs/design.md §6.3, paper Eq. 8)."""
 
 import distrax
 import jax
