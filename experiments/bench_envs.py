@@ -6,7 +6,7 @@ Our envs run with AutoReset, random actions, and the whole rollout under one ``j
 importable) is timed the same way; MPE2 runs one numpy env with random actions.
 
     python experiments/bench_envs.py                     # --family mpe
-    /work/bench-venv/bin/python experiments/bench_envs.py --batch-sizes 1 64 1024 8192
+    PEER_VENV/bin/python experiments/bench_envs.py --batch-sizes 1 64 1024 8192  # JaxMARL's venv
 
 Add a family by adding a function to ``FAMILIES`` that returns its results dict.
 """

@@ -4,9 +4,9 @@ Random available actions, auto-reset, the whole rollout under one jit (``lax.sca
 vmapped step). Prints one JSON object. JaxMARL must not change this project's jax, so run it
 from a separate venv that sees the main site-packages, e.g.::
 
-    python -m venv --system-site-packages /work/bench-venv
-    /work/bench-venv/bin/pip install --no-deps jaxmarl jaxtyping
-    /work/bench-venv/bin/python experiments/bench_envs_smac.py
+    python -m venv --system-site-packages PEER_VENV
+    PEER_VENV/bin/pip install --no-deps jaxmarl jaxtyping
+    PEER_VENV/bin/python experiments/bench_envs_smac.py
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ is its own and no compile cache is shared.
 The settings are JaxMARL's ``ql_rnn_mpe`` mapped onto our Config (``settings`` in the output
 says how). The two CPU cores may be shared: ``os.getloadavg()`` is recorded with each number.
 
-    python experiments/bench_train.py --jaxmarl-repo /tmp/jaxmarl --out bench_train.json
+    python experiments/bench_train.py --jaxmarl-repo JAXMARL_CHECKOUT --out bench_train.json
     python experiments/bench_train.py --quick
 """
 
@@ -52,7 +52,9 @@ ROOT = Path(__file__).resolve().parent.parent
 # Every algorithm except the *_mac ablations, which cost what *_ignt does without the
 # transform: vdn_mac stands for them.
 ALL_ALGOS = (*(a for a in ALGOS if not a.endswith("_mac")), "vdn_mac")
-DEFAULT_JAXMARL_PYTHON = "/work/bench-venv/bin/python"
+# The peer's interpreter: --jaxmarl-python, else $JAXMARL_PYTHON (a venv of its own: JaxMARL pins
+# an older jax than this project).
+DEFAULT_JAXMARL_PYTHON = os.environ.get("JAXMARL_PYTHON")
 JAXMARL_SCRIPT = "baselines/QLearning/qmix_rnn.py"
 JAXMARL_EPISODE_STEPS = 26  # NUM_STEPS in ql_rnn_mpe: every step is a real env step (auto-reset)
 JAXMARL_ENVS = 8
@@ -524,7 +526,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jaxmarl-repo", help="a checkout of JaxMARL (for the peer)")
     parser.add_argument(
         "--jaxmarl-python",
-        default=DEFAULT_JAXMARL_PYTHON if Path(DEFAULT_JAXMARL_PYTHON).exists() else None,
+        default=DEFAULT_JAXMARL_PYTHON,
     )
     parser.add_argument(
         "--paired-rounds",
