@@ -17,7 +17,8 @@
   sample; ``sample_baseline``, the same with a state-value baseline. Continuous: the
   reparameterised gradient through ``F`` for every estimator (Eq. 16's pathwise form).
 * FOP's mixer needs soft individual values: here ``V_i = α logsumexp_a Q_i(z_i, F(u^{i←a})_i)/α``
-  over agent ``i``'s available actions with the others' actions fixed (discrete only).
+  over all of agent ``i``'s actions (as the FOP release; ``fop_soft_values``) with the others'
+  actions fixed (discrete only).
 * QTRAN keeps its opt/nopt losses, the policies' modes standing in for the greedy actions.
 * Temperature: FOP's linear annealing or automatic entropy tuning (``alpha_mode``).
 * Critics: ``config.n_critics`` of them (each with its own transform), two for FOP's
@@ -79,6 +80,7 @@ class MACNets:
     n_agents: int
     action_width: int  # one-hot width (discrete) or action_dim (continuous)
     condition_on_state: bool
+    soft_values_over_available: bool = False  # FOP's V_i over available actions, not all
 
 
 @struct.dataclass
@@ -122,6 +124,7 @@ def make_nets(config: Config, env: Env) -> MACNets:
         n_agents=n,
         action_width=width,
         condition_on_state=config.transform_condition_on_state,
+        soft_values_over_available=config.fop_soft_values == "available",
     )
 
 
@@ -200,11 +203,15 @@ def own_action_values(
 
     Returns ``(q_jt_alt [..., N, A], own_q [..., N, A], vs [..., N])``: the joint value when
     agent ``i`` switches to ``a``, agent ``i``'s own utility there, and its soft value
-    ``α logsumexp(own_q / α)`` over available actions (FOP's ``V_i``, held fixed over the
-    alternatives).
+    ``α logsumexp(own_q / α)`` (FOP's ``V_i``, held fixed over the alternatives) over every
+    action, as the FOP release (``src/learners/fop_learner.py`` lines 153-154), or over the
+    available ones under ``fop_soft_values: available``.
     """
     n = u_onehot.shape[-2]
     alt = replace_own_action(u_onehot)
+    # FOP's soft values over every action, as the FOP release (``fop_soft_values: all``), or
+    # over the available ones.
+    over = avail if nets.soft_values_over_available else None
     # The features and the state are shared by the N x A alternatives of a step: they enter
     # with singleton alternative axes and broadcast, so that every layer's feature or state
     # part (the utility's feature matmul, QMIX's hypernetworks, V(s), the state rows of
@@ -215,7 +222,7 @@ def own_action_values(
     u_tilde, _ = nets.transform.apply(critic["transform"], alt, cond, onehot_index(nets, alt))
     qs_alt = nets.utility.apply(critic["utility"], feats_shared, u_tilde)  # [..., N, A, N]
     own_q = jnp.einsum("...iaj,ij->...ia", qs_alt, jnp.eye(n, dtype=qs_alt.dtype))
-    vs = soft_value(own_q, alpha, avail)
+    vs = soft_value(own_q, alpha, over)
     vs_alt = jnp.broadcast_to(vs[..., None, None, :], qs_alt.shape)
     q_jt_alt, _ = nets.mixer.apply(
         critic["mixer"], qs_alt, state_shared, feats_shared, u_tilde, vs_alt
