@@ -134,12 +134,12 @@ class MetricsWriter:
             writer.writeheader()
         writer.writerows(rows)
         lines = "".join(json.dumps(r) + "\n" for r in rows)
-        with open(self.csv_path, "a", newline="") as f:
-            f.write(buf.getvalue())
-            f.flush()
-        with open(self.jsonl_path, "a") as f:
-            f.write(lines)
-            f.flush()
+        # Each file is rewritten whole and renamed into place (metrics files are small), so a
+        # reader or a kill mid-write sees the old file or the new one, never a torn row.
+        for path, text in ((self.csv_path, buf.getvalue()), (self.jsonl_path, lines)):
+            fresh = not path.exists() or (new_file and path == self.csv_path)
+            old = "" if fresh else path.read_text()
+            _atomic_write_text(path, old + text)
         self.columns = columns
 
     def restore_to(self, step: int | float) -> list[str]:

@@ -188,7 +188,11 @@ def plot_groups(
         fig.suptitle(title)
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
+    # Drawn to a temp file and renamed into place: a kill mid-write leaves the old figure.
+    out = Path(out)
+    tmp = out.with_name(f".{out.name}.tmp")
+    fig.savefig(tmp, format=out.suffix.lstrip(".") or "png")
+    os.replace(tmp, out)
     return out
 
 

@@ -10,6 +10,7 @@ hollow triangle at the edge. The title shows the step and, when given, the retur
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -132,7 +133,15 @@ def save_gif(frames: list[np.ndarray], path: str | Path, fps: float = 10.0) -> P
         raise ValueError(f"save_gif: fps must be > 0, got {fps}")
     path = Path(path)
     images = [Image.fromarray(f) for f in frames]
+    # Written to a temp file and renamed into place: a kill mid-write leaves the old GIF.
+    tmp = path.with_name(f".{path.name}.tmp")
     images[0].save(
-        path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0
+        tmp,
+        format="GIF",
+        save_all=True,
+        append_images=images[1:],
+        duration=round(1000 / fps),
+        loop=0,
     )
+    os.replace(tmp, path)
     return path
