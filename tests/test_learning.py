@@ -26,8 +26,8 @@ def random_policy_return(env_name: str, episodes: int = 1024) -> float:
 
 def test_default_run_improves_cooperative_navigation_over_random():
     """Measured: random policy -26.2 (1024 episodes, s.e. 0.25); the default vdn_ignt run
-    (30k env steps, 2 seeds) ends at a mean greedy return of -22.0 (seeds -22.2 and -21.8; an
-    earlier build -21.0). Threshold: random + 2.5."""
+    (30k env steps, 2 seeds, the `mpe` preset) ends at a mean greedy return of -21.3 (seeds
+    -22.3 and -20.4, 2026-12-16; -21.0 and -22.0 on earlier code). Threshold: random + 2.5."""
     config = preset(
         "mpe", algo="vdn_ignt", env="mpe:cooperative_navigation", seeds=2, total_steps=30_000
     )
