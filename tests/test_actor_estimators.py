@@ -119,9 +119,10 @@ def flat(tree):
         ("vdn_ignt", "sample"),
         ("qmix_ignt", "sample_baseline"),
         pytest.param("qtran_ignt", "exact", marks=pytest.mark.slow),
-        ("qtran_ignt", "sample"),
+        pytest.param("qtran_ignt", "sample", marks=pytest.mark.slow),
         pytest.param("fop_ignt", "sample", marks=pytest.mark.slow),
-        ("fop_ignt", "sample_baseline"),
+        # Each estimator once by default (above); the other critic structures in the slow run.
+        pytest.param("fop_ignt", "sample_baseline", marks=pytest.mark.slow),
     ],
 )
 def test_mean_estimator_gradient_is_the_true_gradient(algo, estimator):
