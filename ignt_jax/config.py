@@ -128,7 +128,9 @@ class Config:
     actor_estimator: str = "exact"
     transform: str = "ignt"  # "ignt" or "identity"; set by the algo name unless given
     transform_passes: int = 1
-    transform_hidden: int = 64
+    # width of g_i and h_i; 0: the narrowest power of two wider than their input, at least 64
+    # (transforms.default_hidden: 64 on MPE, 128 on smac:8m, 256 on MMM2)
+    transform_hidden: int = 0
     transform_order: str = "forward"
     transform_condition_on_state: bool = False
     # "decentralised": the env executes each agent's own u_i (CTDE, the default); "transformed":
@@ -229,13 +231,18 @@ def _validate(c: Config) -> None:
         "qtran_hidden",
         "fop_heads",
         "transform_passes",
-        "transform_hidden",
         "eval_interval",
         "eval_episodes",
         "checkpoint_every",
     ):
         _check(getattr(c, name) >= 1, name, getattr(c, name), "an integer >= 1")
     _check(c.seed >= 0, "seed", c.seed, "an integer >= 0")
+    _check(
+        c.transform_hidden >= 0,
+        "transform_hidden",
+        c.transform_hidden,
+        "an integer >= 1, or 0 for the width that the input sets",
+    )
     _check(0.0 <= c.gamma <= 1.0, "gamma", c.gamma, "in [0, 1]")
     _check(0.0 <= c.td_lambda <= 1.0, "td_lambda", c.td_lambda, "in [0, 1]")
     for name in ("lr", "actor_lr", "grad_clip", "rms_eps", "alpha_start", "alpha_finish"):

@@ -58,6 +58,17 @@ def agent_sequence(n_agents: int, passes: int, order: str) -> tuple[np.ndarray, 
     return pass_idx, agents
 
 
+def default_hidden(n_agents: int, action_dim: int, cond_dim: int = 0, minimum: int = 64) -> int:
+    """The narrowest power of two wider than ``g_i``/``h_i``'s input, and at least ``minimum``.
+
+    Their input is the other agents' actions and the condition: ``(N - 1) * d + cond_dim``
+    (docs/design.md, "g and h wider than their input"): 64 on MPE's tasks, 128 on smac:8m
+    (7 x 14 = 98) and 1c3s5z (8 x 15), 256 on MMM2 (9 x 18).
+    """
+    width = (n_agents - 1) * action_dim + cond_dim
+    return max(minimum, 1 << width.bit_length())
+
+
 def others_index(n_agents: int) -> np.ndarray:
     """``[N, N-1]``: row ``i`` lists the slots other than ``i`` (the inputs of ``f_i``)."""
     return np.array(

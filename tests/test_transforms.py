@@ -307,3 +307,34 @@ def test_onehot_row_gathers_equal_the_matmuls(n, d, passes, order, cond_dim):
     np.testing.assert_allclose(value_g, value_mm, rtol=1e-5, atol=1e-5)
     for a, b in zip(jax.tree.leaves(grad_g), jax.tree.leaves(grad_mm)):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "n, d, cond, expected",
+    [
+        (3, 5, 0, 64),  # cooperative navigation: 10 inputs
+        (8, 14, 0, 128),  # smac:8m: 7 x 14 = 98
+        (9, 15, 0, 128),  # smac:1c3s5z: 120
+        (10, 18, 0, 256),  # smac:MMM2: 162
+        (8, 14, 30, 256),  # 98 + a 30-wide condition = 128 is not wider than 128
+        (2, 2, 0, 64),
+    ],
+)
+def test_default_hidden_is_the_narrowest_power_of_two_wider_than_the_input(n, d, cond, expected):
+    width = transforms.default_hidden(n, d, cond)
+    assert width == expected
+    assert width > (n - 1) * d + cond
+    assert width == 64 or width // 2 <= (n - 1) * d + cond
+
+
+def test_transform_hidden_zero_takes_the_input_width_and_a_positive_value_is_kept():
+    import envs
+    from ignt_jax.algos.mac import make_nets
+    from ignt_jax.config import Config
+
+    env = envs.make("smac:8m")
+    assert make_nets(Config(algo="vdn_ignt", env="smac:8m"), env).transform.hidden == 128
+    on_state = Config(algo="vdn_ignt", env="smac:8m", transform_condition_on_state=True)
+    assert make_nets(on_state, env).transform.hidden == 512  # 98 + the 8m state's 168 inputs
+    fixed = Config(algo="vdn_ignt", env="smac:8m", transform_hidden=64)
+    assert make_nets(fixed, env).transform.hidden == 64

@@ -62,7 +62,7 @@ from ignt_jax.networks import (
 from ignt_jax.rollout import action_input_dim
 from ignt_jax.schedules import linear_schedule
 from ignt_jax.targets import td_lambda_targets
-from ignt_jax.transforms import IGNT
+from ignt_jax.transforms import IGNT, default_hidden
 
 Array = jax.Array
 
@@ -115,7 +115,10 @@ def make_nets(config: Config, env: Env) -> MACNets:
             n_agents=n,
             action_dim=width,
             passes=config.transform_passes,
-            hidden=config.transform_hidden,
+            hidden=config.transform_hidden
+            or default_hidden(
+                n, width, env.state_dim if config.transform_condition_on_state else 0
+            ),
             order=config.transform_order,
             identity=config.transform_kind == "identity",
         ),
