@@ -3,7 +3,7 @@
 import pytest
 
 import envs
-from experiments.differential_game import critic_r2, final_joint_actions
+from experiments.reproduce.differential_game import critic_r2, final_joint_actions
 
 
 def test_continuous_critic_fits_the_reward_surface():

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import envs
-from experiments.matrix_game import critic_fit_error, greedy_payoffs
+from experiments.reproduce.matrix_game import critic_fit_error, greedy_payoffs
 
 PAYOFF = np.array(envs.make("games:matrix").payoff, dtype=np.float64)
 

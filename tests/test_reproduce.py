@@ -1,36 +1,166 @@
-"""The paper-comparison driver: a second start resumes each run instead of starting over.
+"""The paper-reproduction driver (``experiments/reproduce/``): which runs it skips, resumes
+and starts, the metrics it mirrors and merges, and ``--estimate``'s arithmetic.
 
 ``train.run``'s own resume (same final metrics; a finished run does nothing more) is tested in
-``tests/test_train.py``; here only the driver's choice, with ``run`` replaced by a recorder.
+``tests/test_train.py``; here ``run`` is replaced by a recorder that writes what a run writes.
 """
 
-import sys
+import csv
+import json
+import time
+from pathlib import Path
 
-from experiments import reproduce
+import numpy as np
+import pytest
+
+from experiments.reproduce import driver
+from ignt_jax.config import preset
+
+FIXTURES = Path(__file__).resolve().parent / "fixtures"
 
 
-def test_started_again_the_driver_resumes_every_run(tmp_path, monkeypatch):
-    calls = []
+def write_metrics(path: Path, algo: str, chunks: range, steps_per_chunk: int, seeds=2) -> None:
+    """metrics.csv as the training loop writes it: one row per (chunk, seed)."""
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["algo", "seed", "chunk", "env_steps", "eval_return"])
+        for chunk in chunks:
+            for seed in range(seeds):
+                ret = -20.0 + chunk + 0.5 * seed + (algo == "vdn_ignt")
+                writer.writerow([algo, seed, chunk, chunk * steps_per_chunk, ret])
 
-    def fake_run(config, run_dir, resume=False, quiet=False):
-        calls.append((config.algo, resume))
-        (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-        (run_dir / "metrics.csv").write_text(
-            f"algo,seed,chunk,env_steps,eval_return\n{config.algo},0,1,100,-20.0\n"
-        )
+
+class FakeRun:
+    """Stands in for ``ignt_jax.train.run``: 4 chunks of 25 env steps per seed, from the
+    chunk after the last one written when resumed; ``interrupt[algo]`` chunks, then stop as
+    a killed process would (KeyboardInterrupt)."""
+
+    def __init__(self):
+        self.calls, self.interrupt = [], {}
+
+    def __call__(self, config, run_dir, resume=False, quiet=False, preset=None):
+        self.calls.append((config.algo, resume))
+        run_dir.mkdir(parents=True, exist_ok=resume)
+        done = 0
+        if resume and (run_dir / "metrics.csv").is_file():
+            done = max(int(r["chunk"]) for r in driver.read_rows(run_dir / "metrics.csv"))
+        last = self.interrupt.pop(config.algo, config.total_steps // 25)
+        write_metrics(run_dir / "metrics.csv", config.algo, range(1, last + 1), 25)
+        if last < config.total_steps // 25:
+            raise KeyboardInterrupt
+        assert done < last
         return run_dir
 
-    monkeypatch.setattr(reproduce, "run", fake_run)
-    monkeypatch.setattr(reproduce, "plot_learning_curve", lambda *a, **k: None)
-    argv = ["reproduce.py", "mpe", "--tasks", "cooperative_navigation", "--algos", "vdn,vdn_ignt"]
-    monkeypatch.setattr(sys, "argv", [*argv, "--out", str(tmp_path)])
-    reproduce.main()
-    reproduce.main()
-    assert calls == [
-        ("vdn", False),
-        ("vdn_ignt", False),
-        ("vdn", True),
-        ("vdn_ignt", True),
-    ]
-    merged = (tmp_path / "cooperative_navigation" / "all_metrics.csv").read_text()
-    assert merged.count("\n") == 3  # header + one row per algorithm
+
+def main(tmp_path, *extra):
+    argv = ["--tasks", "cooperative_navigation", "--algos", "vdn,vdn_ignt", "--seeds", "2"]
+    argv += ["--total-steps", "100", "--out", str(tmp_path / "runs")]
+    return driver.main("mpe", "test", [*argv, "--results", str(tmp_path / "res"), *extra])
+
+
+def test_an_interrupted_driver_skips_finished_runs_and_resumes_the_rest(
+    tmp_path, monkeypatch, capsys
+):
+    fake = FakeRun()
+    monkeypatch.setattr(driver, "run", fake)
+    fake.interrupt["vdn_ignt"] = 2  # killed after 2 of its 4 chunks
+    with pytest.raises(KeyboardInterrupt):
+        main(tmp_path)
+    # The interrupted run's metrics so far are in the results already.
+    partial = driver.read_rows(tmp_path / "res" / "cooperative_navigation" / "vdn_ignt.csv")
+    assert max(int(r["chunk"]) for r in partial) == 2
+    main(tmp_path)
+    assert fake.calls == [("vdn", False), ("vdn_ignt", False), ("vdn_ignt", True)]
+    capsys.readouterr()
+    main(tmp_path)  # everything finished: nothing runs
+    assert len(fake.calls) == 3
+    text = capsys.readouterr().out
+    summary = json.loads(text[text.index("{\n") :])  # after one JSON line per run
+
+    res = tmp_path / "res" / "cooperative_navigation"
+    merged = driver.read_rows(res / "all_metrics.csv")
+    assert len(merged) == 2 * 4 * 2  # algos x chunks x seeds
+    assert (res / "learning_curves.png").stat().st_size > 0
+    final = summary["cooperative_navigation"]["vdn_ignt"]
+    assert final["status"] == "skipped"
+    expected = [-20.0 + 4 + 0.5 * s + 1 for s in range(2)]  # write_metrics at chunk 4
+    assert final["per_seed"] == expected
+    assert final["mean"] == pytest.approx(np.mean(expected))
+
+
+def test_a_run_is_finished_when_every_seed_has_reached_the_budget(tmp_path):
+    path = tmp_path / "metrics.csv"
+    path.write_text("algo,seed,chunk,env_steps\nvdn,0,3,100\nvdn,1,3,96\n")
+    assert not driver.is_finished(tmp_path, 100)  # seed 1 is short (episodes end early)
+    assert driver.is_finished(tmp_path, 96)
+    assert not driver.is_finished(tmp_path / "absent", 1)
+
+
+def test_the_mirror_copies_while_a_run_trains_and_once_at_its_end(tmp_path):
+    src, dst = tmp_path / "run" / "metrics.csv", tmp_path / "res" / "vdn.csv"
+    src.parent.mkdir()
+    src.write_text("first\n")
+    with driver.Mirror(src, dst, interval=0.01):
+        deadline = time.monotonic() + 5
+        while not dst.is_file() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert dst.read_text() == "first\n"
+        src.write_text("first\nsecond\n")
+    assert dst.read_text() == "first\nsecond\n"
+
+
+def estimate(capsys, experiment, *argv):
+    tables = ["--hours-table", str(FIXTURES / "hours_table.json")]
+    tables += ["--mpe-rates", str(FIXTURES / "mpe_rates.json")]
+    assert driver.main(experiment, "test", [*argv, *tables, "--estimate"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_estimate_multiplies_the_table_by_the_budget_and_names_what_is_missing(capsys):
+    out = estimate(
+        capsys, "smac", "--tasks", "3s_vs_5z", "--algos", "fop,fop_ignt,fop_mac",
+        "--seeds", "4", "--total-steps", "4e5",
+    )  # fmt: skip
+    hours = {r["algo"]: r["hours"] for r in out["runs"]}
+    # 2.5 h per 1e6 steps of each seed under pymarl, 4e5 steps: 1.0 h; an entry that failed
+    # to measure and an absent one are "not measured", not zero.
+    assert hours == {"fop": 1.0, "fop_ignt": "not measured", "fop_mac": "not measured"}
+    assert out["total_hours_measured"] == 1.0
+    assert out["not_measured"] == 2
+    parallel = estimate(capsys, "smac", "--tasks", "3s_vs_5z", "--algos", "fop",
+                        "--preset", "pymarl-parallel")  # fmt: skip
+    # The default budget (2050000) and seeds (4) of configs/smac.json: 0.8 * 2.05 h.
+    assert parallel["runs"][0]["hours"] == pytest.approx(0.8 * 2.05)
+
+
+def test_estimate_of_every_mpe_task_reads_cooperative_navigations_rates(capsys):
+    out = estimate(
+        capsys, "mpe", "--tasks", "physical_deception_4,cooperative_navigation",
+        "--algos", "vdn,vdn_ignt,qtran", "--total-steps", "2e5",
+    )  # fmt: skip
+    hours = [r["hours"] for r in out["runs"]]
+    assert hours == [0.12, 0.3, "not measured"] * 2
+    assert out["total_hours_measured"] == pytest.approx(2 * (0.12 + 0.3))
+
+
+@pytest.mark.parametrize("name", ["mpe", "smac", "qtran_gap", "matrix_game", "differential_game"])
+def test_every_experiment_config_gives_valid_runs(name):
+    exp = driver.load_experiment(name)
+    runs = driver.plan_runs(exp, tasks=list(exp.tasks))
+    assert len(runs) == len(exp.tasks) * len(exp.algos)
+    assert {r.algo for r in runs} == set(exp.algos)
+    for spec in runs:
+        assert spec.config.env == exp.tasks[spec.task.name].env
+        assert spec.config.seeds == exp.overrides["seeds"]
+
+
+def test_smac_defaults_are_pymarls_full_budget():
+    (spec,) = driver.plan_runs(driver.load_experiment("smac"), tasks=["MMM2"], algos=["qmix"])
+    # PyMARL's sc2.yaml t_max, as the pymarl preset has it; the rest of the preset unchanged.
+    assert spec.config == preset("pymarl", algo="qmix", env="smac:MMM2", seeds=4)
+    assert spec.config.total_steps == 2_050_000
+
+
+def test_an_unknown_task_is_refused():
+    with pytest.raises(SystemExit, match="unknown task"):
+        driver.plan_runs(driver.load_experiment("mpe"), tasks=["cooperative_nav"])

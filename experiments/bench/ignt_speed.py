@@ -29,17 +29,21 @@ and medians are reported.
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+if __name__ == "__main__" and not __package__:
+    sys.path[0] = str(Path(__file__).resolve().parents[2])  # see experiments/__init__.py
+
 import argparse
 import json
 import os
 import statistics
-import subprocess
-import sys
 import time
-from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[2]
+from experiments.bench.child import loadavg, run_function
+
 GROUPS = ("vdn", "qmix", "qtran", "fop")
 ESTIMATORS = ("sample", "exact")
 RATIO_SETTINGS = {"smac:8m": "pymarl", "mpe:cooperative_navigation": "mpe"}
@@ -127,23 +131,11 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
 
 def run_worker(spec: dict[str, Any], timeout: float) -> dict[str, Any]:
     """:func:`worker` in a fresh child process (its own compile cache and memory)."""
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(spec)]
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    load = os.getloadavg()
-    try:
-        child = subprocess.run(
-            cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout
-        )
-    except subprocess.TimeoutExpired:
-        return {"error": f"timed out after {timeout:.0f} s", "load_before": load}
-    if child.returncode != 0:
-        return {"error": f"exit {child.returncode}: {child.stderr[-1500:]}", "load_before": load}
-    out = json.loads(child.stdout.strip().splitlines()[-1])
-    return out | {"load_before": [round(x, 2) for x in load], "load_after": _load()}
-
-
-def _load() -> list[float]:
-    return [round(x, 2) for x in os.getloadavg()]
+    out = run_function("ignt_speed:worker", spec, timeout)
+    load = out["child"]["loadavg_before"]
+    if "error" in out:
+        return {"error": out["error"], "load_before": load}
+    return out["result"] | {"load_before": load, "load_after": loadavg()}
 
 
 def median_rate(run: dict[str, Any]) -> float:
@@ -239,7 +231,6 @@ def _log(message: str) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--hours-table", action="store_true")
     p.add_argument("--groups", nargs="+", default=list(GROUPS), choices=GROUPS)
     p.add_argument("--estimators", nargs="+", default=list(ESTIMATORS))
@@ -269,9 +260,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.worker:
-        print(json.dumps(worker(json.loads(args.worker))))
-        return 0
     if args.rounds is None:
         args.rounds = 2 if args.hours_table else 3
     if args.chunk_iterations is None and args.hours_table:

@@ -1,29 +1,38 @@
 """QTRAN's non-monotonic matrix game: every algorithm's final greedy joint payoff per seed.
 
-    python experiments/matrix_game.py [--algos vdn,qmix,...] [--seeds 4]
+    python experiments/reproduce/matrix_game.py [--algos vdn,qmix,...] [--seeds 4]
+        [--total-steps 8000] [--out matrix_game.json]
 
 Prints JSON: for each algorithm, the greedy joint payoff each seed ends at (the optimum is 8;
 the IGM-respecting factorisations VDN and QMIX are known to settle on 0 or -12), and how well
 each IGNT-MAC critic, regressed on uniformly random joint actions, reproduces the matrix.
+What runs (algorithms, preset, seeds) is ``experiments/configs/matrix_game.json``.
 """
 
 from __future__ import annotations
 
-import argparse
+import sys
+from pathlib import Path
+
+if __name__ == "__main__" and not __package__:
+    sys.path[0] = str(Path(__file__).resolve().parents[2])  # see experiments/__init__.py
+
 import json
 
 import jax
 import numpy as np
 
 import envs
-from ignt_jax.config import ALGOS, Config, preset
+from experiments.reproduce.driver import game_parser, load_experiment, plan_runs, write_json
+from ignt_jax.config import Config
 from ignt_jax.critic_fit import fit_joint_critic
 from ignt_jax.loop import train_seeds
 
 
 def greedy_payoffs(algo: str, seeds: int, **overrides) -> list[float]:
     """Train ``algo`` with ``seeds`` vmapped seeds; ``->`` each seed's final greedy payoff."""
-    config = preset("matrix", algo=algo, seeds=seeds, **overrides)
+    (spec,) = plan_runs(load_experiment("matrix_game"), algos=[algo], seeds=seeds, **overrides)
+    config = spec.config
     _, history = train_seeds(config)
     return [float(x) for x in np.asarray(history[-1]["eval_return"])]
 
@@ -40,18 +49,18 @@ def critic_fit_error(algo: str, seed: int = 0) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--algos", default=",".join(ALGOS))
-    parser.add_argument("--seeds", type=int, default=4)
+    exp = load_experiment("matrix_game")
+    parser = game_parser(exp, __doc__.split("\n\n")[0])
     args = parser.parse_args()
     out = {}
     for algo in args.algos.split(","):
-        row = {"greedy_payoff_per_seed": greedy_payoffs(algo, args.seeds)}
+        payoffs = greedy_payoffs(algo, args.seeds, total_steps=args.total_steps)
+        row = {"greedy_payoff_per_seed": payoffs}
         if Config(algo=algo).family == "mac":
             row["critic_fit_max_abs_error"] = critic_fit_error(algo)
         out[algo] = row
         print(json.dumps({algo: row}), flush=True)
-    print(json.dumps(out, indent=2))
+    write_json(out, args.out)
 
 
 if __name__ == "__main__":

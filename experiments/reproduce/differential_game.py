@@ -1,8 +1,8 @@
 """The continuous two-agent differential game: where each seed's final joint action ends.
 
-    python experiments/differential_game.py [--algos vdn_ignt,vdn_mac] [--seeds 4]
+    python experiments/reproduce/differential_game.py [--algos vdn_ignt,vdn_mac] [--seeds 4]
         [--execute transformed]
-    python experiments/differential_game.py --r2-only --algos vdn_ignt [--fit-seeds 2]
+    python experiments/reproduce/differential_game.py --r2-only --algos vdn_ignt [--fit-seeds 2]
         [--fit-steps 20000 --fit-lr 1e-3] [--transform-passes 3 --transform-order alternate
         --transform-hidden 128]
 
@@ -11,19 +11,26 @@ reward, and whether it lies in the global optimum's basin (the region where the 
 bump is the larger of the two, so that gradient ascent on r climbs to (5, 5)) or the local one.
 Also the R² of each critic regressed onto the reward surface; ``--r2-only`` fits the critics
 alone (one R² per fit seed), with the fit's length and the transform's shape as options.
+What runs (algorithms, preset, seeds) is ``experiments/configs/differential_game.json``.
 """
 
 from __future__ import annotations
 
-import argparse
+import sys
+from pathlib import Path
+
+if __name__ == "__main__" and not __package__:
+    sys.path[0] = str(Path(__file__).resolve().parents[2])  # see experiments/__init__.py
+
 import json
 
 import jax
 import jax.numpy as jnp
 
 import envs
+from experiments.reproduce.driver import game_parser, load_experiment, plan_runs
 from ignt_jax.algos.registry import make_algorithm
-from ignt_jax.config import Config, preset
+from ignt_jax.config import Config
 from ignt_jax.critic_fit import fit_joint_critic, sample_joint_actions
 from ignt_jax.loop import train_seeds
 from ignt_jax.rollout import to_env_actions
@@ -31,7 +38,9 @@ from ignt_jax.rollout import to_env_actions
 
 def final_joint_actions(algo: str, seeds: int, **overrides) -> list[dict]:
     """Train with vmapped seeds; each seed's deterministic joint action, reward and basin."""
-    config = preset("differential", algo=algo, seeds=seeds, **overrides)
+    exp = load_experiment("differential_game")
+    (spec,) = plan_runs(exp, algos=[algo], seeds=seeds, **overrides)
+    config = spec.config
     env = envs.make(config.env)
     carry, _ = train_seeds(config, env)
     algo_fns = make_algorithm(config, env)
@@ -89,9 +98,8 @@ def critic_r2(
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--algos", default="vdn_ignt,vdn_mac,qmix_ignt,qtran_ignt")
-    parser.add_argument("--seeds", type=int, default=4)
+    exp = load_experiment("differential_game")
+    parser = game_parser(exp, __doc__.split("\n\n")[0])
     parser.add_argument(
         "--execute",
         default="decentralised",
@@ -116,9 +124,13 @@ def main() -> None:
         return
     out = {}
     for algo in args.algos.split(","):
-        seeds = final_joint_actions(algo, args.seeds, execute=args.execute)
+        seeds = final_joint_actions(
+            algo, args.seeds, execute=args.execute, total_steps=args.total_steps
+        )
         out[algo] = {"critic_r2": critic_r2(algo), "seeds": seeds}
         print(json.dumps({algo: out[algo]}), flush=True)
+    if args.out:
+        Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
 
 
 if __name__ == "__main__":

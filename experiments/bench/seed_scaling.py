@@ -1,19 +1,25 @@
 """Why vmapped seeds cost what they do: one gradient update for 1 and for S seeds, wall and CPU.
 
-Prints one JSON object. ``bench_train.py`` times whole training chunks; this times only the
+Prints one JSON object. ``train.py`` times whole training chunks; this times only the
 update (most of a chunk) at the same settings (JaxMARL's ``ql_rnn_mpe`` mapped onto our
-config), for each seed count under ``jax.vmap`` over the seed axis, all compiled in one process
+config, ``settings.py``), for each seed count under ``jax.vmap`` over the seed axis, all compiled in one process
 and timed in interleaved rounds so that a shared machine's drift hits them alike. For each it
 reports the median wall time, the CPU time of this process over the same calls, and their
 ratio (how many cores were busy). ``cpu_work_ratio`` is S seeds' CPU time over one seed's:
 batching pays where it is below S. ``wall_floor_ratio`` is the least S seeds' wall time could
 be against one seed's if batching added no work and every core were busy.
 
-    python experiments/bench_seed_scaling.py [--algo vdn_ignt] [--env ENV] [--seeds 1 8] [--rounds 6]
-    taskset -c 0 python experiments/bench_seed_scaling.py     # the same on one core
+    python experiments/bench/seed_scaling.py [--algo vdn_ignt] [--env ENV] [--seeds 1 8] [--rounds 6]
+    taskset -c 0 python experiments/bench/seed_scaling.py     # the same on one core
 """
 
 from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+if __name__ == "__main__" and not __package__:
+    sys.path[0] = str(Path(__file__).resolve().parents[2])  # see experiments/__init__.py
 
 import argparse
 import json
@@ -22,9 +28,9 @@ import statistics
 import time
 
 import jax
-from bench_train import jaxmarl_settings  # beside this file (the script's directory is on sys.path)
 
 import envs
+from experiments.bench.settings import jaxmarl_settings
 from ignt_jax.algos.registry import make_algorithm
 from ignt_jax.buffer import buffer_sample
 from ignt_jax.config import Config
