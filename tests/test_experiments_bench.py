@@ -3,7 +3,7 @@ count."""
 
 import sys
 
-from experiments.bench import child, peer_jaxmarl
+from experiments.bench import child, ignt_speed, peer_jaxmarl
 
 
 def test_a_function_runs_in_a_fresh_child_process_and_returns_its_json():
@@ -34,3 +34,9 @@ def test_jaxmarl_counts_whole_updates_only():
     per_update = 26 * 8  # NUM_STEPS x NUM_ENVS of ql_rnn_mpe
     assert peer_jaxmarl.jaxmarl_steps(per_update * 3 + per_update - 1) == per_update * 3
     assert peer_jaxmarl.jaxmarl_steps(per_update - 1) == 0
+
+
+def test_hours_per_1e6_steps_count_every_seed():
+    # 1000 env steps/s summed over 4 seeds: each seed takes 250/s, 1e6 steps in 4000 s.
+    assert ignt_speed.hours_per_1e6(1000.0, 4) == round(4000 / 3600, 2)
+    assert ignt_speed.hours_per_1e6(1000.0, 1) == round(1000 / 3600, 2)

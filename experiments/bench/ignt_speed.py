@@ -142,6 +142,12 @@ def median_rate(run: dict[str, Any]) -> float:
     return statistics.median(run["rates"])
 
 
+def hours_per_1e6(rate: float, seeds: int) -> float:
+    """Hours for every one of ``seeds`` vmapped seeds to take 1e6 env steps, at ``rate`` env
+    steps/s summed over the seeds (so a seed's 1e6 steps take ``seeds / rate`` s)."""
+    return round(1e6 * seeds / rate / 3600, 2)
+
+
 def paired_ratio(run: dict[str, Any], base: dict[str, Any]) -> float:
     """The median over rounds of ``run``'s rate over ``base``'s in the same round."""
     return statistics.median(a / b for a, b in zip(run["rates"], base["rates"]))
@@ -211,9 +217,8 @@ def hours_report(args: argparse.Namespace) -> dict[str, Any]:
                 if "error" in result:
                     table[env][key] = {"error": result["error"][-300:]}
                     continue
-                # median rate is summed over the seeds: a seed's 1e6 steps take seeds/rate
                 table[env][key] = {
-                    s: round(1e6 * seeds / median_rate(result[s]) / 3600, 2) for s in HOURS_SETTINGS
+                    s: hours_per_1e6(median_rate(result[s]), seeds) for s in HOURS_SETTINGS
                 } | {"mean_episode_length": round(result["pymarl"]["mean_episode_length"], 1)}
                 _log(json.dumps(table[env][key]))
                 if args.out:  # partial results survive an interrupted table
