@@ -166,6 +166,27 @@ def make_train(
     return init, step, plan
 
 
+def make_untrained_evaluation(
+    config: Config, env: Env | None = None
+) -> Callable[[TrainCarry], dict[str, Array]]:
+    """``carry -> metrics``: the greedy evaluation of the carry's policy as it stands, for the
+    untrained level a learning curve starts from (env steps 0). Its key is folded from the
+    carry's, which it leaves unchanged, so training goes the same with or without it."""
+    env = env if env is not None else envs.make(config.env, **config.env_params)
+    algo = make_algorithm(config, env)
+
+    def untrained(carry: TrainCarry) -> dict[str, Array]:
+        key = jax.random.fold_in(carry.key, 0)
+        metrics = evaluate(algo, config, env, carry.learner.params, key, carry.t_env)
+        return metrics | {
+            "env_steps": carry.t_env,
+            "episodes": carry.episodes,
+            "updates": carry.updates,
+        }
+
+    return untrained
+
+
 class ChunkDone(NamedTuple):
     """What :func:`run_chunks` yields after each chunk."""
 

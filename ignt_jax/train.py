@@ -56,7 +56,14 @@ from ignt_jax.config import (
     preset,
 )
 from ignt_jax.episode_gif import check_renderable, write_episode_gif
-from ignt_jax.loop import env_has_win, make_train, run_chunks, seed_keys, vmap_seeds
+from ignt_jax.loop import (
+    env_has_win,
+    make_train,
+    make_untrained_evaluation,
+    run_chunks,
+    seed_keys,
+    vmap_seeds,
+)
 from ignt_jax.memory import MemoryLimitError, available_bytes, human
 from ignt_jax.metrics import MetricsWriter
 from ignt_jax.rundir import RunDirError, RunLock, claim_fresh, clean_temp_files
@@ -224,7 +231,26 @@ class _Session:
         writer = MetricsWriter(out, step_key="chunk")
         if self.resume:
             carry = self.resume_from(out / "checkpoints", carry, sharding, writer)
+        if writer.columns is None:  # nothing logged yet: the untrained policy's level first
+            self.evaluate_untrained(env, carry, seeds, writer, sinks, chunk_fn)
         return self.loop(chunk_fn, carry, plan, env, seeds, writer, sinks, estimated)
+
+    def evaluate_untrained(self, env, carry, seeds, writer, sinks, chunk_fn) -> None:
+        """Chunk 0: the greedy evaluation at env step 0, its rows holding the columns of every
+        later row (the training metrics empty)."""
+        evaluation = jax.jit(vmap_seeds(make_untrained_evaluation(self.config, env)))
+        metrics = jax.device_get(evaluation(carry))
+        has_win = env_has_win(env)
+        columns = [*ROW_IDS, *(n for n in chunk_fn.out_info[1] if logged(n, has_win))]
+        rows = [
+            {c: row.get(c) for c in columns}  # None: written blank (CSV) and null (JSONL)
+            for row in chunk_rows(metrics, seeds, 0, self.config.algo, has_win)
+        ]
+        writer.write_rows(rows)
+        for sink in sinks:
+            sink.write(rows)
+        win = f", win rate {np.mean(metrics['eval_win_rate']):.2f}" if has_win else ""
+        self.say(f"untrained policy: eval return {np.mean(metrics['eval_return']):.2f}{win}")
 
     def open_sinks(self) -> list:
         """The TensorBoard / W&B sinks asked for (``ignt_jax.sinks``); a missing optional
@@ -436,17 +462,24 @@ def check_loss_bound(
                 )
 
 
+ROW_IDS = ("algo", "seed", "chunk")  # the first columns of every metrics row
+
+
+def logged(name: str, has_win: bool) -> bool:
+    """Whether a chunk metric is written: win rates only for envs that report wins."""
+    return has_win or not name.endswith("win_rate")
+
+
 def chunk_rows(
     metrics: dict[str, np.ndarray], seeds: list[int], chunk: int, algo: str, has_win: bool
 ) -> list[dict[str, Any]]:
     """One row per seed: identifiers first, then every scalar metric."""
     rows = []
     for k, seed in enumerate(seeds):
-        row: dict[str, Any] = {"algo": algo, "seed": seed, "chunk": chunk}
+        row: dict[str, Any] = dict(zip(ROW_IDS, (algo, seed, chunk)))
         for name, value in metrics.items():
-            if not has_win and name.endswith("win_rate"):
-                continue
-            row[name] = np.asarray(value)[k].item()
+            if logged(name, has_win):
+                row[name] = np.asarray(value)[k].item()
         rows.append(row)
     return rows
 

@@ -293,7 +293,7 @@ def test_resume_skips_a_misplaced_checkpoint_and_rebuilds_a_deleted_csv(tmp_path
         in said
     )
     assert "resuming from checkpoint 1" in said
-    assert "metrics.csv rebuilt from metrics.jsonl (2 rows)" in said
+    assert "metrics.csv rebuilt from metrics.jsonl (4 rows)" in said  # step 0 and chunk 1
     assert read_rows(out) == straight
     assert (ckpts / "ckpt_000000002.msgpack.bad").exists()
 

@@ -105,7 +105,7 @@ def test_two_processes_on_localhost_train_disjoint_seed_blocks(tmp_path):
         lines = (tmp_path / f"process_{k}" / "metrics.csv").read_text().splitlines()
         header = lines[0].split(",")
         seeds += [int(line.split(",")[header.index("seed")]) for line in lines[1:]]
-    assert sorted(seeds) == [0, 1, 2, 3]
+    assert sorted(seeds) == [0, 0, 1, 1, 2, 2, 3, 3]  # each seed: step 0, then its one chunk
 
 
 def test_importing_the_library_leaves_jax_uninitialised():

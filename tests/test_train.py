@@ -73,7 +73,7 @@ def test_resume_reaches_the_same_final_metrics(tmp_path):
     assert sidecar["metadata"]["buffer_filled"] == 4
     run(config, interrupted, resume=True, quiet=True)
     a, b = read_rows(straight), read_rows(interrupted)
-    assert len(a) == len(b) == 4  # 2 seeds x 2 evaluations, no duplicated rows
+    assert len(a) == len(b) == 6  # 2 seeds x 3 evaluations (step 0 too), no duplicated rows
     for ra, rb in zip(a, b):
         assert ra == rb
 
@@ -87,7 +87,7 @@ def test_resume_accepts_a_run_saved_before_a_config_field_existed(tmp_path):
     del saved["metadata"]["config"]["length_buckets"]  # as written before the field existed
     sidecar.write_text(json.dumps(saved))
     run(config, out, resume=True, quiet=True)
-    assert len(read_rows(out)) == 2
+    assert [r["chunk"] for r in read_rows(out)] == ["0", "1", "2"]
     with pytest.raises(ConfigError, match=r"gamma: 0\.99 -> 0\.9"):
         run(config.replace(gamma=0.9), out, resume=True, quiet=True)
 
@@ -103,16 +103,24 @@ def test_run_directory_contents(tmp_path, capsys, two_seed_metrics):
     )
     assert said[1] == f"run directory: {out.resolve()}"
     assert said[2].startswith("compiling")
-    assert "env steps 100/200" in said[4] and "ETA" in said[4] and "win rate" not in said[4]
-    assert "env steps 200/200" in said[5] and "ETA 0s" in said[5]
+    assert said[4].startswith("untrained policy: eval return ")
+    assert "env steps 100/200" in said[5] and "ETA" in said[5] and "win rate" not in said[5]
+    assert "env steps 200/200" in said[6] and "ETA 0s" in said[6]
     assert json.loads((out / "config.json").read_text()) == json.loads(json.dumps(config.to_dict()))
     rows = read_rows(out)
     assert {"seed", "env_steps", "eval_return"} <= set(rows[0])
     assert "eval_win_rate" not in rows[0]  # MPE has no wins
-    assert [int(r["seed"]) for r in rows] == [3, 4, 3, 4]
-    assert [int(r["env_steps"]) for r in rows] == [100, 100, 200, 200]
-    # The driver trains exactly as loop.train_seeds does (same config, same metrics).
-    for k, row in enumerate(rows):
+    assert [int(r["seed"]) for r in rows] == [3, 4, 3, 4, 3, 4]
+    assert [int(r["env_steps"]) for r in rows] == [0, 0, 100, 100, 200, 200]
+    # Chunk 0: the untrained policy's greedy level, training metrics blank; it equals the
+    # evaluation of the initial parameters, taken with a key folded from the carry's.
+    untrained = _untrained_evaluation(config)
+    for k, row in enumerate(rows[:2]):
+        assert row["chunk"] == "0" and row["loss"] == row["train_return"] == ""
+        assert float(row["eval_return"]) == float(untrained["eval_return"][k])
+    # The driver trains exactly as loop.train_seeds does (same config, same metrics): the
+    # step-0 evaluation leaves the training carry as it was.
+    for k, row in enumerate(rows[2:]):
         for name in ("eval_return", "train_return", "loss", "updates"):
             assert float(row[name]) == float(two_seed_metrics[k // 2][name][k % 2]), name
     assert (out / "learning_curve.png").stat().st_size > 1000
@@ -127,6 +135,16 @@ def test_run_directory_contents(tmp_path, capsys, two_seed_metrics):
     if tb:  # --tensorboard: event files per seed (ignt_jax.sinks)
         assert sorted(p.name for p in (out / "tensorboard").iterdir()) == ["seed_3", "seed_4"]
         assert list((out / "tensorboard" / "seed_3").glob("events.out.tfevents.*"))
+
+
+def _untrained_evaluation(config: Config) -> dict:
+    import jax
+
+    from ignt_jax.loop import make_train, make_untrained_evaluation, seed_keys, vmap_seeds
+
+    init = make_train(config)[0]
+    carry = jax.jit(vmap_seeds(init))(seed_keys(config))
+    return jax.device_get(jax.jit(vmap_seeds(make_untrained_evaluation(config)))(carry))
 
 
 def test_nan_loss_stops_with_seed_and_update():
@@ -234,7 +252,7 @@ def test_cli_run_trains_to_the_real_step_budget(tmp_path):
     envs.register("test:countdown", lambda: CountdownEnv(max_steps=6, terminate_at=3))
     config = Config(algo="vdn", env="test:countdown", **SHORT_EPISODES)
     rows = read_rows(run(config, tmp_path / "r", quiet=True))
-    assert [int(r["env_steps"]) for r in rows] == [6 * k for k in range(1, 8)]
+    assert [int(r["env_steps"]) for r in rows] == [6 * k for k in range(8)]  # step 0 first
     # Resuming a finished run does nothing more.
     run(config, tmp_path / "r", resume=True, quiet=True)
-    assert len(read_rows(tmp_path / "r")) == 7
+    assert len(read_rows(tmp_path / "r")) == 8
