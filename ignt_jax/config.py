@@ -14,20 +14,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-ALGOS = (
-    "vdn",
-    "qmix",
-    "qtran",
-    "fop",
-    "vdn_ignt",
-    "qmix_ignt",
-    "qtran_ignt",
-    "fop_ignt",
-    "vdn_mac",
-    "qmix_mac",
-    "qtran_mac",
-    "fop_mac",
-)
+from ignt_jax.registry import ALGOS, spec
 
 ACTOR_ESTIMATORS = ("exact", "sample", "sample_baseline")
 
@@ -92,7 +79,7 @@ class Config:
     # ----- networks
     hidden_dim: int = 64
     # "torch": every network of a PyTorch reference starts from PyTorch's defaults (nn.Linear,
-    # nn.GRUCell; ignt_jax.torch_init); "flax": flax's defaults (LeCun normal, zero biases).
+    # nn.GRUCell; ignt_jax.nn.torch_init); "flax": flax's defaults (LeCun normal, zero biases).
     init: str = "torch"
     mixing_embed_dim: int = 32
     hypernet_embed: int = 64
@@ -148,20 +135,20 @@ class Config:
     # ----- derived values (computed, never stored)
     @property
     def family(self) -> str:
-        """``value`` (VDN/QMIX/QTRAN), ``fop`` or ``mac`` (IGNT-MAC, any mixer)."""
-        if self.algo.endswith(("_ignt", "_mac")):
-            return "mac"
-        return "fop" if self.algo == "fop" else "value"
+        """``value`` (VDN/QMIX/QTRAN), ``fop`` or ``mac`` (IGNT-MAC, any mixer): the
+        registry's (:mod:`ignt_jax.registry`)."""
+        return spec(self.algo).family
 
     @property
     def mixer(self) -> str:
-        return self.algo.split("_")[0]
+        """X's critic structure (``vdn``, ``qmix``, ``qtran`` or ``fop``): the registry's."""
+        return spec(self.algo).mixer
 
     @property
     def transform_kind(self) -> str:
         """``*_mac`` runs IGNT-MAC without the transform (the ablation); ``*_ignt`` uses the
-        ``transform`` field (``ignt`` by default)."""
-        return "identity" if self.algo.endswith("_mac") else self.transform
+        ``transform`` field (``ignt`` by default); the registry's spec says which."""
+        return "identity" if spec(self.algo).transform == "identity" else self.transform
 
     @property
     def n_critics(self) -> int:
@@ -451,9 +438,9 @@ def pymarl_values(algo: str, parallel: bool = False) -> dict[str, Any]:
     yaml (X_ignt / X_mac: X's, then FOP's temperature). ``parallel``: PyMARL's parallel runner
     (``batch_size_run: 8``, ``src/runners/parallel_runner.py``), one gradient step per 8
     collected episodes."""
-    mixer = algo.split("_")[0]
-    values = PYMARL_DEFAULT | PYMARL_SC2 | PYMARL_ALGS[mixer]
-    if algo != mixer:
+    algo_spec = spec(algo)
+    values = PYMARL_DEFAULT | PYMARL_SC2 | PYMARL_ALGS[algo_spec.mixer]
+    if algo_spec.family == "mac":
         values |= _FOP_TEMPERATURE
     if parallel:
         values |= {"n_envs": 8, "updates_per_iteration": 1}
@@ -484,7 +471,7 @@ def preset(name: str, **overrides: Any) -> Config:
         values = dict(MPE)
     elif name in ("matrix", "differential"):
         values = dict(MATRIX if name == "matrix" else DIFFERENTIAL)
-        if algo == "fop":
+        if spec(algo).family == "fop":
             values |= _FOP_GAME_EPSILON
     else:
         raise ConfigError(f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}")

@@ -20,9 +20,9 @@ import numpy as np
 
 from envs.core import Env
 from envs.mpe.render import save_gif
-from ignt_jax.algos.registry import make_algorithm
+from ignt_jax.algos import make_algorithm
 from ignt_jax.config import Config
-from ignt_jax.rollout import run_episodes_with_states
+from ignt_jax.training.rollout import run_episodes_with_states
 
 
 def renderer(env: Env):

@@ -7,7 +7,7 @@ or from Python::
     policy = load_policy(run_dir)                       # the latest saved policy, seed 0
     result = evaluate_policy(policy, policy.env, 100, jax.random.PRNGKey(0))
 
-Episodes run vectorised on the pure-JAX env (``ignt_jax.rollout.run_episodes``), each agent
+Episodes run vectorised on the pure-JAX env (``ignt_jax.training.rollout.run_episodes``), each agent
 executing its own greedy action (decentralised, as the training loop's evaluation).
 :func:`run_parallel_env_episode` drives a PettingZoo ``ParallelEnv`` (``envs.pettingzoo``)
 with the same policy, one host step at a time, from the per-agent observations and masks.
@@ -27,9 +27,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs.core import Env
-from ignt_jax.loop import env_has_win
 from ignt_jax.policy import Policy, load_policy
-from ignt_jax.rollout import run_episodes
+from ignt_jax.training.loop import env_has_win
+from ignt_jax.training.rollout import run_episodes
 
 Array = jax.Array
 

@@ -4,7 +4,7 @@
                             [--random R|auto] [--title T] [--spread minmax|std]
 
 One colour per run, legend = the run's algorithm; each run's seeds are aligned on env steps
-(interpolated), drawn as their mean, a band and thin lines (:mod:`ignt_jax.plotting`).
+(interpolated), drawn as their mean, a band and thin lines (:mod:`ignt_jax.io.plotting`).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from ignt_jax.plotting import plot_runs
+from ignt_jax.io.plotting import plot_runs
 
 AUTO = "auto"
 RANDOM_EPISODES = 256

@@ -34,11 +34,12 @@ from flax import serialization
 
 import envs
 from envs.core import Env
+from ignt_jax.algos import make_algorithm
 from ignt_jax.algos.base import Algorithm
-from ignt_jax.algos.registry import make_algorithm
-from ignt_jax.checkpoint import atomic_write
+from ignt_jax.algos.episode import action_input_dim
 from ignt_jax.config import Config
-from ignt_jax.rollout import action_input_dim, to_env_actions
+from ignt_jax.io.checkpoint import atomic_write
+from ignt_jax.training.rollout import to_env_actions
 
 Array = jax.Array
 
@@ -70,7 +71,7 @@ def list_policies(run_dir: str | os.PathLike[str]) -> list[tuple[int, Path]]:
 def save_policy(run_dir: str | os.PathLike[str], env_steps: int, config: Config, params) -> Path:
     """Write every seed's acting parameters (``params``: the learner's, leading seed axis
     ``[S, ...]``) with the config to :func:`policy_path` atomically (temp file, fsync,
-    ``os.replace``, via :func:`ignt_jax.checkpoint.atomic_write`); ``-> the path``."""
+    ``os.replace``, via :func:`ignt_jax.io.checkpoint.atomic_write`); ``-> the path``."""
     if isinstance(config, dict):
         config = Config.from_dict(config)
     key = acting_key(config)
@@ -227,7 +228,7 @@ def default_avail(env: Env) -> Array:
 def last_action_inputs(env: Env, last_action, batch: int, single: bool) -> Array:
     """The last-action part of the agents' inputs ``[B, N, A]`` from the env actions the
     policy returned last: one-hot (discrete), or mapped from the action box back onto
-    ``(-1, 1)``, the inverse of :func:`ignt_jax.rollout.to_env_actions` (continuous). Zeros
+    ``(-1, 1)``, the inverse of :func:`ignt_jax.training.rollout.to_env_actions` (continuous). Zeros
     at an episode's start, as in training rollouts."""
     n_in = action_input_dim(env)
     if last_action is None:

@@ -75,8 +75,8 @@ SMALL_NETS = dict(
 def learner_and_batch(config, env: Env, n_episodes: int = 4):
     """A freshly initialised learner of ``config`` on ``env`` and ``n_episodes`` exploring
     episodes from it: ``-> (algorithm, learner, episodes)``."""
-    from ignt_jax.algos.registry import make_algorithm
-    from ignt_jax.rollout import run_episodes
+    from ignt_jax.algos import make_algorithm
+    from ignt_jax.training.rollout import run_episodes
 
     algo_fns = make_algorithm(config, env)
     # Jitted: run eagerly, each op of the init and the rollout is compiled on its own (slower).

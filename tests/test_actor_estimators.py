@@ -14,19 +14,19 @@ import numpy as np
 import pytest
 
 import envs
-from ignt_jax.algos.common import episode_inputs, masked_mean
+from ignt_jax.algos import make_algorithm
+from ignt_jax.algos.common import episode_inputs
+from ignt_jax.algos.episode import time_major
 from ignt_jax.algos.mac import (
     joint_value,
     mac_losses,
     make_nets,
     own_action_values,
-    target_entropy,
-    temperature,
 )
-from ignt_jax.algos.registry import make_algorithm
-from ignt_jax.buffer import time_major
+from ignt_jax.algos.soft import target_entropy, temperature
 from ignt_jax.config import ACTOR_ESTIMATORS, Config
-from ignt_jax.networks import categorical_log_probs, unroll
+from ignt_jax.nn.losses import masked_mean
+from ignt_jax.nn.networks import categorical_log_probs, unroll
 from tests.inline_envs import SMALL_NETS, CountdownEnv, learner_and_batch
 
 ENV = CountdownEnv(max_steps=4, terminate_at=None)

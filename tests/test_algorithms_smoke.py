@@ -9,10 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ignt_jax.algos.registry import make_algorithm
+from ignt_jax.algos import make_algorithm
 from ignt_jax.config import ALGOS, Config
-from ignt_jax.loop import train_seeds
-from ignt_jax.rollout import run_episodes
+from ignt_jax.training.loop import train_seeds
+from ignt_jax.training.rollout import run_episodes
 from tests.inline_envs import CountdownEnv
 
 SMALL = dict(

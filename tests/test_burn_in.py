@@ -2,7 +2,7 @@
 release's ``burn_in_period``, ``src/components/episode_buffer.py`` lines 232-233)."""
 
 from ignt_jax.config import Config
-from ignt_jax.loop import train_seeds
+from ignt_jax.training.loop import train_seeds
 from tests.inline_envs import CountdownEnv
 from tests.test_train import SHORT_EPISODES
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from flax import serialization, struct
 
-from ignt_jax import checkpoint as ckpt
-from ignt_jax.checkpoint import (
+from ignt_jax.io import checkpoint as ckpt
+from ignt_jax.io.checkpoint import (
     latest_checkpoint,
     load_metadata,
     restore_checkpoint,

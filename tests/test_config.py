@@ -5,8 +5,8 @@ import json
 
 import pytest
 
+from ignt_jax.cli import build_parser, config_from_args
 from ignt_jax.config import ALGOS, Config, ConfigError
-from ignt_jax.train import build_parser, config_from_args
 
 
 def test_defaults_are_pymarls():
@@ -47,7 +47,7 @@ def test_bad_values_name_the_field(field, value, phrase):
 
 
 def test_more_length_buckets_than_episode_steps_is_an_error():
-    from ignt_jax.loop import make_train
+    from ignt_jax.training.loop import make_train
 
     with pytest.raises(ConfigError, match="length_buckets") as err:
         make_train(Config(algo="vdn", env="games:matrix", length_buckets=2))
@@ -88,7 +88,7 @@ def test_cli_flags_and_config_file(tmp_path):
 
 
 def test_cli_rejects_bad_value(capsys):
-    from ignt_jax.train import main
+    from ignt_jax.cli import main
 
     assert main(["--algo", "nope", "--out", "/tmp/never"]) == 2
     assert "algo" in capsys.readouterr().err

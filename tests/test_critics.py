@@ -6,9 +6,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ignt_jax.algos.mac import mac_losses, make_nets, target_entropy
-from ignt_jax.algos.registry import make_algorithm
-from ignt_jax.buffer import time_major
+from ignt_jax.algos import make_algorithm
+from ignt_jax.algos.episode import time_major
+from ignt_jax.algos.mac import mac_losses, make_nets
+from ignt_jax.algos.soft import target_entropy
 from ignt_jax.config import Config, ConfigError
 from tests.inline_envs import SMALL_NETS, CountdownEnv, learner_and_batch
 

@@ -6,7 +6,7 @@ import pytest
 
 import envs
 from envs.pettingzoo import ParallelEnvAdapter
-from ignt_jax.algos.registry import make_algorithm
+from ignt_jax.algos import make_algorithm
 from ignt_jax.config import Config
 from ignt_jax.evaluate import (
     evaluate_policy,
@@ -16,8 +16,8 @@ from ignt_jax.evaluate import (
     run_parallel_env_episode,
     wilson_interval,
 )
-from ignt_jax.loop import seed_keys
 from ignt_jax.policy import load_policy, save_policy
+from ignt_jax.training.loop import seed_keys
 
 
 def saved_run(tmp_path, **fields):

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import envs
-from ignt_jax.algos.registry import make_algorithm
+from ignt_jax.algos import make_algorithm
 from ignt_jax.config import Config, ConfigError
-from ignt_jax.loop import make_train
-from ignt_jax.rollout import run_episodes, to_env_actions
+from ignt_jax.training.loop import make_train
+from ignt_jax.training.rollout import run_episodes, to_env_actions
 from tests.inline_envs import SMALL_NETS
 
 GAME = "games:differential"

@@ -22,9 +22,9 @@ from pathlib import Path
 
 import pytest
 
+from ignt_jax.cli import main, run
 from ignt_jax.config import Config
-from ignt_jax.rundir import RunDirError, RunLock
-from ignt_jax.train import main, run
+from ignt_jax.io.rundir import RunDirError, RunLock
 from tests.test_train import TINY, read_rows  # the tiny run: 2 chunks of 100 env steps
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -211,7 +211,7 @@ def test_overwrite_replaces_a_run(tmp_path, capsys, straight):
 
 
 HOLD_LOCK = (
-    "import sys, time; from ignt_jax.rundir import RunLock\n"
+    "import sys, time; from ignt_jax.io.rundir import RunLock\n"
     "with RunLock(sys.argv[1]):\n"
     "    print('locked', flush=True); time.sleep(600)\n"
 )

@@ -15,11 +15,11 @@ import optax
 import pytest
 
 from ignt_jax.algos.common import make_optimizer
+from ignt_jax.algos.episode import Episode, time_major
 from ignt_jax.algos.mixing import make_joint_mixer
 from ignt_jax.algos.value import make_value, value_loss
-from ignt_jax.buffer import Episode, time_major
 from ignt_jax.config import preset
-from ignt_jax.networks import RecurrentAgent
+from ignt_jax.nn.networks import RecurrentAgent
 from tests import reference_numpy as ref
 
 B, T, N, A, OBS, S = 2, 3, 2, 3, 3, 4

@@ -17,8 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from ignt_jax.algos.episode import Episode
 from ignt_jax.algos.fop import acting_log_probs, make_fop
-from ignt_jax.buffer import Episode
 from ignt_jax.config import Config, ConfigError
 from tests.release_formulas import release_td_lambda
 

@@ -6,8 +6,8 @@ import numpy as np
 
 import envs
 from ignt_jax.config import preset
-from ignt_jax.loop import train_seeds
-from ignt_jax.rollout import run_episodes
+from ignt_jax.training.loop import train_seeds
+from ignt_jax.training.rollout import run_episodes
 
 
 def random_policy_return(env_name: str, episodes: int = 1024) -> float:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ignt_jax.config import Config
-from ignt_jax.loop import bucket_lengths, length_bucketed, vmap_seeds
+from ignt_jax.training.loop import bucket_lengths, length_bucketed, vmap_seeds
 from tests.inline_envs import SMALL_NETS, CountdownEnv, learner_and_batch
 
 SMALL = SMALL_NETS
@@ -88,7 +88,7 @@ def test_length_buckets_pick_the_shortest_length_holding_the_longest_episode():
 def test_a_vmap_seeds_sweep_branches_on_the_shared_length():
     """Under ``vmap_seeds`` the training step keeps the length choice a conditional (only the
     chosen length is computed); a batched choice would become a select of every branch."""
-    from ignt_jax.loop import make_train, seed_keys
+    from ignt_jax.training.loop import make_train, seed_keys
 
     def conditionals(length_buckets):
         config = Config(

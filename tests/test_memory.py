@@ -1,4 +1,4 @@
-"""Memory estimates before allocation (ignt_jax.memory) and allocation failures as errors."""
+"""Memory estimates before allocation (ignt_jax.training.memory) and allocation failures as errors."""
 
 from __future__ import annotations
 
@@ -6,11 +6,11 @@ import jax
 import numpy as np
 import pytest
 
-from ignt_jax import memory
+from ignt_jax.cli import allocating
 from ignt_jax.config import Config
-from ignt_jax.loop import make_train, seed_keys, vmap_seeds
-from ignt_jax.memory import MemoryEstimate, MemoryLimitError
-from ignt_jax.train import allocating
+from ignt_jax.training import memory
+from ignt_jax.training.loop import make_train, seed_keys, vmap_seeds
+from ignt_jax.training.memory import MemoryEstimate, MemoryLimitError
 from tests.test_train import TINY
 
 

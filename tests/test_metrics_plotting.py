@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ignt_jax.metrics import MetricsWriter, aggregate, per_seed_rows, read_csv_rows
-from ignt_jax.plotting import plot_learning_curve
+from ignt_jax.io.metrics import MetricsWriter, aggregate, per_seed_rows, read_csv_rows
+from ignt_jax.io.plotting import plot_learning_curve
 
 
 def read_csv(path):
@@ -276,5 +276,5 @@ def test_plotting_imports_matplotlib_lazily():
     import subprocess
     import sys
 
-    code = "import sys, ignt_jax.plotting; assert 'matplotlib' not in sys.modules"
+    code = "import sys, ignt_jax.io.plotting; assert 'matplotlib' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

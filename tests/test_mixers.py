@@ -5,15 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ignt_jax.mixers import (
-    FOPMixer,
-    QMixer,
-    QTranJoint,
-    VDNMixer,
-    masked_mean,
-    qtran_losses,
-    soft_value,
-)
+from ignt_jax.nn.losses import masked_mean, qtran_losses
+from ignt_jax.nn.mixers import FOPMixer, QMixer, QTranJoint, VDNMixer, soft_value
 
 N, S, H, A = 3, 4, 5, 2
 

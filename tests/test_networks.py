@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ignt_jax.networks import RecurrentAgent, unroll
+from ignt_jax.nn.networks import RecurrentAgent, unroll
 
 T, B, N, IN, H, OUT = 7, 3, 2, 5, 8, 4
 

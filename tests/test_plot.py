@@ -1,4 +1,4 @@
-"""Seed-aligned learning curves (``ignt_jax.plotting``) and ``python -m ignt_jax.plot``."""
+"""Seed-aligned learning curves (``ignt_jax.io.plotting``) and ``python -m ignt_jax.plot``."""
 
 import json
 
@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from ignt_jax.metrics import MetricsWriter, read_csv_rows
-from ignt_jax.plot import main
-from ignt_jax.plotting import (
+from ignt_jax.io.metrics import MetricsWriter, read_csv_rows
+from ignt_jax.io.plotting import (
     align_seeds,
     draw_panel,
     plot_learning_curve,
     run_groups,
     seed_curves,
 )
+from ignt_jax.plot import main
 
 
 def smac_like_run(run_dir, algo="qmix", seeds=2, slope=1e-3):

@@ -7,10 +7,9 @@ import pytest
 from flax import serialization
 
 import envs
-from ignt_jax.algos.registry import make_algorithm
+from ignt_jax.algos import make_algorithm
 from ignt_jax.config import Config
-from ignt_jax.loop import seed_keys
-from ignt_jax.networks import RecurrentAgent, agent_inputs
+from ignt_jax.nn.networks import RecurrentAgent, agent_inputs
 from ignt_jax.policy import (
     last_action_inputs,
     list_policies,
@@ -18,7 +17,8 @@ from ignt_jax.policy import (
     policy_path,
     save_policy,
 )
-from ignt_jax.rollout import to_env_actions
+from ignt_jax.training.loop import seed_keys
+from ignt_jax.training.rollout import to_env_actions
 
 
 def fresh_params(config: Config):

@@ -89,7 +89,7 @@ def test_fop_temperature_is_the_releases_schedule():
     """alpha = max(0.05, 0.5 - t/2e5) (FOP release fop_learner.py:54), also for IGNT-MAC."""
     import jax.numpy as jnp
 
-    from ignt_jax.schedules import linear_schedule
+    from ignt_jax.nn.schedules import linear_schedule
 
     for algo in ("fop", "qmix_ignt", "vdn_mac"):
         c = preset("pymarl", algo=algo)

@@ -5,8 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ignt_jax.buffer import buffer_add, buffer_init, buffer_sample, time_major
-from ignt_jax.rollout import run_episodes
+from ignt_jax.algos.episode import time_major
+from ignt_jax.training.buffer import buffer_add, buffer_init, buffer_sample
+from ignt_jax.training.rollout import run_episodes
 from tests.inline_envs import CountdownEnv
 
 
@@ -129,7 +130,7 @@ def test_time_major_swaps_step_axes_only():
 @pytest.mark.parametrize("terminate_at, expect_bootstrap", [(3, False), (None, True)])
 def test_targets_do_not_bootstrap_across_termination(terminate_at, expect_bootstrap):
     """The last real step bootstraps from V(s_T) after truncation, never after termination."""
-    from ignt_jax.targets import td_lambda_targets
+    from ignt_jax.nn.targets import td_lambda_targets
 
     env = CountdownEnv(max_steps=6 if terminate_at else 4, terminate_at=terminate_at)
     tm = time_major(rollout(env, n_envs=1))
@@ -144,7 +145,7 @@ def test_targets_do_not_bootstrap_across_termination(terminate_at, expect_bootst
 def test_time_outs_terminal_marks_every_episode_end():
     """``timeout_terminal``: the last real step of each episode is terminal (SMAC with
     continuing_episode=False and PyMARL's runner), a terminated episode stays as it was."""
-    from ignt_jax.buffer import time_outs_terminal
+    from ignt_jax.training.buffer import time_outs_terminal
 
     mask = jnp.array([[1, 1, 1, 1], [1, 1, 0, 0]], bool)
     terminated = jnp.array([[0, 0, 0, 0], [0, 1, 0, 0]], bool)

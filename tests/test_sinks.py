@@ -1,11 +1,11 @@
-"""Optional TensorBoard and W&B sinks (``ignt_jax.sinks``): what they write, read back."""
+"""Optional TensorBoard and W&B sinks (``ignt_jax.io.sinks``): what they write, read back."""
 
 import struct
 import sys
 
 import pytest
 
-from ignt_jax.sinks import make_sinks, optional_import, scalars
+from ignt_jax.io.sinks import make_sinks, optional_import, scalars
 
 ROWS = [
     {"algo": "vdn", "seed": 0, "chunk": 1, "env_steps": 412, "eval_return": 1.5, "loss": ""},

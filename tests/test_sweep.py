@@ -5,14 +5,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ignt_jax.sweep import process_seeds
+from ignt_jax.training.sweep import process_seeds
 
 SCRIPT = r"""
 import jax, numpy as np
 assert len(jax.devices()) == 2, jax.devices()
 from ignt_jax.config import Config
-from ignt_jax.loop import make_train, seed_keys, vmap_seeds
-from ignt_jax.sweep import seed_sharding, shard_seeds
+from ignt_jax.training.loop import make_train, seed_keys, vmap_seeds
+from ignt_jax.training.sweep import seed_sharding, shard_seeds
 config = Config(algo="vdn", env="mpe:simple_spread", env_params={"N": 2}, seeds=2, n_envs=2,
                 batch_size=4, buffer_size=16, eval_interval=100, eval_episodes=2, hidden_dim=16,
                 length_buckets=2)  # the seeds share a batch length: a max across devices
@@ -113,7 +113,7 @@ def test_importing_the_library_leaves_jax_uninitialised():
     it at import (an MPE module once did, with a module-level ``jnp.array``)."""
     code = (
         "import jax._src.xla_bridge as xb\n"
-        "import ignt_jax.train, ignt_jax.episode_gif, envs.mpe, envs.smac, envs.games\n"
+        "import ignt_jax, ignt_jax.train, ignt_jax.episode_gif, envs.mpe, envs.smac, envs.games\n"
         "assert not xb.backends_are_initialized(), 'a module started the JAX backend'\n"
     )
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ignt_jax.targets import one_step_targets, td_lambda_targets
+from ignt_jax.nn.targets import one_step_targets, td_lambda_targets
 from tests.release_formulas import release_td_lambda
 
 GAMMA = 0.9

@@ -1,4 +1,4 @@
-"""PyTorch's default initialisation (``ignt_jax.torch_init``) as the references start.
+"""PyTorch's default initialisation (``ignt_jax.nn.torch_init``) as the references start.
 
 Bounds from PyTorch: ``nn.Linear`` kernel and bias ``U(±1/sqrt(fan_in))``
 (``torch/nn/modules/linear.py``, ``reset_parameters``), ``nn.GRUCell`` every parameter
@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 import envs
-from ignt_jax.algos.registry import make_algorithm
+from ignt_jax.algos import make_algorithm
 from ignt_jax.config import Config
-from ignt_jax.torch_init import torch_reinit
+from ignt_jax.nn.torch_init import torch_reinit
 
 
 def _uniform_ok(x, bound):

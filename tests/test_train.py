@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ignt_jax.cli import TrainingDiverged, check_finite, check_loss_bound, run
 from ignt_jax.config import ALGOS, Config, ConfigError
-from ignt_jax.loop import train_seeds
-from ignt_jax.train import TrainingDiverged, check_finite, check_loss_bound, run
+from ignt_jax.training.loop import train_seeds
 
 # A tiny run: 2-agent spread, 2 envs x 25 steps per iteration, 2 iterations per chunk.
 TINY = dict(
@@ -132,7 +132,7 @@ def test_run_directory_contents(tmp_path, capsys, two_seed_metrics):
         "ckpt_000000002.msgpack",
     ]
     assert not (out / ".lock").exists()
-    if tb:  # --tensorboard: event files per seed (ignt_jax.sinks)
+    if tb:  # --tensorboard: event files per seed (ignt_jax.io.sinks)
         assert sorted(p.name for p in (out / "tensorboard").iterdir()) == ["seed_3", "seed_4"]
         assert list((out / "tensorboard" / "seed_3").glob("events.out.tfevents.*"))
 
@@ -140,7 +140,7 @@ def test_run_directory_contents(tmp_path, capsys, two_seed_metrics):
 def _untrained_evaluation(config: Config) -> dict:
     import jax
 
-    from ignt_jax.loop import make_train, make_untrained_evaluation, seed_keys, vmap_seeds
+    from ignt_jax.training.loop import make_train, make_untrained_evaluation, seed_keys, vmap_seeds
 
     init = make_train(config)[0]
     carry = jax.jit(vmap_seeds(init))(seed_keys(config))
@@ -177,7 +177,7 @@ def test_divergence_keeps_the_last_good_checkpoint(tmp_path, capsys):
 
 
 def test_help_gives_every_flag_its_help_and_every_field_its_default(capsys):
-    from ignt_jax.train import build_parser, main
+    from ignt_jax.cli import build_parser, main
 
     for action in build_parser()._actions:
         assert action.help, action.option_strings
@@ -198,7 +198,7 @@ def test_nan_is_detected_inside_the_compiled_loop():
 def test_four_vmapped_seeds_finish_in_a_subprocess(tmp_path):
     """Guards against the XLA CPU hang of old jax in vmapped loops (docs/design.md §8)."""
     code = (
-        "from ignt_jax.config import Config; from ignt_jax.train import run;"
+        "from ignt_jax.config import Config; from ignt_jax.cli import run;"
         f"run(Config(algo='vdn_ignt', seeds=4, **{TINY!r}), {str(tmp_path / 'r')!r}, quiet=True)"
     )
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))

@@ -6,8 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ignt_jax import transforms
-from ignt_jax.transforms import IGNT
+from ignt_jax.nn import transforms
+from ignt_jax.nn.transforms import IGNT
 
 CASES = [
     # n_agents, action_dim, passes, order, cond_dim

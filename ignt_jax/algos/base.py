@@ -1,7 +1,7 @@
 """What every algorithm gives the training loop: a small record of pure functions.
 
 An algorithm file (``value.py``, ``fop.py``, ``mac.py``) builds one :class:`Algorithm`; the
-loop (``ignt_jax.loop``) only wires rollouts, replay, target refreshes and evaluation around it.
+loop (``ignt_jax.training.loop``) only wires rollouts, replay, target refreshes and evaluation around it.
 """
 
 from __future__ import annotations

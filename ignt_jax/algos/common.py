@@ -1,6 +1,6 @@
-"""Pieces every learner uses on a replayed batch: inputs, masked means, optimisers.
+"""Pieces every learner uses on a replayed batch: inputs, initialisation, optimisers.
 
-``masked_mean`` is :func:`ignt_jax.mixers.masked_mean` (QTRAN's losses use it too).
+The masked losses they average with are :mod:`ignt_jax.nn.losses`'.
 """
 
 from __future__ import annotations
@@ -9,11 +9,10 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ignt_jax.buffer import Episode
+from ignt_jax.algos.episode import Episode
 from ignt_jax.config import Config
-from ignt_jax.mixers import masked_mean
-from ignt_jax.networks import agent_inputs
-from ignt_jax.torch_init import torch_reinit
+from ignt_jax.nn.networks import agent_inputs
+from ignt_jax.nn.torch_init import torch_reinit
 
 Array = jax.Array
 
@@ -34,11 +33,6 @@ def zero_hidden(n_agents: int, hidden_dim: int):
         return jnp.zeros((batch, n_agents, hidden_dim))
 
     return init_hidden
-
-
-def critics_td_loss(q: Array, targets: Array, mask: Array) -> Array:
-    """Twin critics fitted to one target: ``Σ_c masked MSE(q[c], targets)`` for ``q [C, ...]``."""
-    return jnp.sum(jax.vmap(lambda q_c: masked_mean((q_c - targets) ** 2, mask))(q))
 
 
 def initialise_as(config: Config, params, key: Array):

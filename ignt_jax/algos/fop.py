@@ -9,7 +9,7 @@ File and line references below are the release's (``src/...``).
   steps (``fop.yaml`` lines 3-5; ``Config.epsilon_*``), in acting and in the learner.
 * Critics: ``config.n_critics`` (two, as the release) feed-forward MLPs ``Dense(64) → ReLU →
   Dense(64) → ReLU → Dense(|A|)`` on ``obs ‖ agent id`` (``modules/critics/fop.py`` lines
-  18-26, 28-43), each with its own FOP mixer (:class:`ignt_jax.mixers.FOPMixer`,
+  18-26, 28-43), each with its own FOP mixer (:class:`ignt_jax.nn.mixers.FOPMixer`,
   ``modules/mixers/fop.py``) and soft values ``V_i = α logsumexp(Q_i/α)`` over every action.
 * Critic target (``learners/fop_learner.py`` lines 129-166):
   ``y_t = G^λ_t − α · mean_i log π^ε_i(u'_{t+1,i})`` with ``G^λ`` the λ-return (λ = 0.8) of
@@ -41,21 +41,20 @@ import optax
 from envs.core import Env
 from ignt_jax.algos.base import Algorithm, LearnerState
 from ignt_jax.algos.common import (
-    critics_td_loss,
     episode_inputs,
     gather_actions,
     initialise_as,
     make_optimizer,
-    masked_mean,
     zero_hidden,
 )
-from ignt_jax.algos.mac import target_entropy, temperature
-from ignt_jax.buffer import Episode, time_major
+from ignt_jax.algos.episode import Episode, time_major
+from ignt_jax.algos.soft import target_entropy, temperature
 from ignt_jax.config import Config, ConfigError
-from ignt_jax.mixers import FOPMixer, soft_value
-from ignt_jax.networks import RecurrentAgent, agent_inputs, masked_logits, unroll
-from ignt_jax.schedules import linear_schedule
-from ignt_jax.targets import td_lambda_targets
+from ignt_jax.nn.losses import critics_td_loss, masked_mean
+from ignt_jax.nn.mixers import FOPMixer, soft_value
+from ignt_jax.nn.networks import RecurrentAgent, agent_inputs, masked_logits, unroll
+from ignt_jax.nn.schedules import linear_schedule
+from ignt_jax.nn.targets import td_lambda_targets
 
 Array = jax.Array
 

@@ -2,7 +2,7 @@
 
 * Actors: individual stochastic policies ``π_i(u_i|τ_i)`` (shared recurrent network):
   categorical with available-action masks, or tanh-squashed Gaussian.
-* Critic: ``Q_jt(τ, ũ)`` with ``ũ = F(u)`` (:class:`ignt_jax.transforms.IGNT`, or the
+* Critic: ``Q_jt(τ, ũ)`` with ``ũ = F(u)`` (:class:`ignt_jax.nn.transforms.IGNT`, or the
   identity for ``*_mac``): a recurrent encoder gives per-agent features ``z_i``, the utility
   ``Q_i(z_i, ũ_i)`` is evaluated at the *transformed* action, and X's mixer combines them.
   Discrete actions enter the transform as one-hot vectors, continuous ones as pre-squash
@@ -37,19 +37,19 @@ from flax import struct
 from envs.core import Env
 from ignt_jax.algos.base import Algorithm, LearnerState
 from ignt_jax.algos.common import (
-    critics_td_loss,
     episode_inputs,
     gradient_step,
     initialise_as,
     make_optimizer,
-    masked_mean,
     zero_hidden,
 )
+from ignt_jax.algos.episode import Episode, action_input_dim, time_major
 from ignt_jax.algos.mixing import JointMixer, make_joint_mixer
-from ignt_jax.buffer import Episode, time_major
+from ignt_jax.algos.soft import target_entropy, temperature
 from ignt_jax.config import Config, ConfigError
-from ignt_jax.mixers import qtran_losses, soft_value
-from ignt_jax.networks import (
+from ignt_jax.nn.losses import critics_td_loss, masked_mean, qtran_losses
+from ignt_jax.nn.mixers import soft_value
+from ignt_jax.nn.networks import (
     RecurrentAgent,
     Utility,
     agent_inputs,
@@ -59,10 +59,8 @@ from ignt_jax.networks import (
     tanh_gaussian_log_prob,
     unroll,
 )
-from ignt_jax.rollout import action_input_dim
-from ignt_jax.schedules import linear_schedule
-from ignt_jax.targets import td_lambda_targets
-from ignt_jax.transforms import IGNT, default_hidden
+from ignt_jax.nn.targets import td_lambda_targets
+from ignt_jax.nn.transforms import IGNT, default_hidden
 
 Array = jax.Array
 
@@ -260,22 +258,6 @@ def policy_mode(nets: MACNets, out: Array, avail: Array) -> tuple[Array, Array]:
         return actions, jax.nn.one_hot(actions, nets.action_width)
     mean, _ = split_gaussian_head(out)
     return mean, mean
-
-
-def temperature(config: Config, params: dict, t_env: Array) -> Array:
-    """α: FOP's annealing (0.5 -> 0.05 by default) or ``exp(log_alpha)`` when tuned."""
-    if config.alpha_mode == "auto":
-        return jnp.exp(params["log_alpha"])
-    return linear_schedule(
-        config.alpha_start, config.alpha_finish, config.alpha_anneal_steps, t_env
-    )
-
-
-def target_entropy(config: Config, env: Env) -> float:
-    """Per-agent target entropy for automatic tuning."""
-    if env.discrete:
-        return config.target_entropy_scale * float(jnp.log(env.n_actions))
-    return -float(env.action_dim)
 
 
 def make_actor_act(nets: MACNets):

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from ignt_jax.config import Config
-from ignt_jax.mixers import FOPMixer, QMixer, QTranJoint, VDNMixer
+from ignt_jax.nn.mixers import FOPMixer, QMixer, QTranJoint, VDNMixer
 
 Array = jax.Array
 

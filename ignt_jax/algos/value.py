@@ -6,7 +6,7 @@ the target networks evaluate it), optionally TD(λ); targets refresh by hard cop
 
 * VDN / QMIX: ``Q_tot = mixer(Q_i(τ_i, u_i), s)``, loss = masked MSE to the target.
 * QTRAN-base: joint networks ``Q_jt(s, h, u)`` and ``V(s)`` over the agents' hidden states and
-  one-hot actions; loss ``L_td + 1·L_opt + 0.1·L_nopt`` (:func:`ignt_jax.mixers.qtran_losses`).
+  one-hot actions; loss ``L_td + 1·L_opt + 0.1·L_nopt`` (:func:`ignt_jax.nn.mixers.qtran_losses`).
 """
 
 from __future__ import annotations
@@ -22,16 +22,15 @@ from ignt_jax.algos.common import (
     gradient_step,
     initialise_as,
     make_optimizer,
-    masked_mean,
     zero_hidden,
 )
+from ignt_jax.algos.episode import Episode, time_major
 from ignt_jax.algos.mixing import make_joint_mixer
-from ignt_jax.buffer import Episode, time_major
 from ignt_jax.config import Config, ConfigError
-from ignt_jax.mixers import qtran_losses
-from ignt_jax.networks import RecurrentAgent, agent_inputs, masked_logits, unroll
-from ignt_jax.schedules import linear_schedule
-from ignt_jax.targets import td_lambda_targets
+from ignt_jax.nn.losses import masked_mean, qtran_losses
+from ignt_jax.nn.networks import RecurrentAgent, agent_inputs, masked_logits, unroll
+from ignt_jax.nn.schedules import linear_schedule
+from ignt_jax.nn.targets import td_lambda_targets
 
 Array = jax.Array
 

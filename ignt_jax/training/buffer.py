@@ -1,7 +1,8 @@
 """Episode replay (PyMARL's episode buffer): fixed-length episodes with padding masks.
 
-Episodes are stored batch-major, ``[capacity, T(+1), ...]``; the learner transposes a sampled
-batch to time-major for the recurrent unroll. Capacity is counted in episodes.
+Episodes (:class:`ignt_jax.algos.episode.Episode`) are stored batch-major, ``[capacity, T(+1),
+...]``; the learner transposes a sampled batch to time-major for the recurrent unroll. Capacity
+is counted in episodes.
 """
 
 from __future__ import annotations
@@ -10,34 +11,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from ignt_jax.algos.episode import Episode
+
 Array = jax.Array
-
-
-@struct.dataclass
-class Episode:
-    """One fixed-length episode (``T`` = the env's episode limit); leading batch axes allowed.
-
-    A step ``t`` is real while ``mask[t]``; after the episode ends the env is frozen, its
-    observations repeat and every later step is padding.
-    """
-
-    obs: Array  # [T+1, N, obs_dim]; obs[t+1] follows actions[t]
-    state: Array  # [T+1, state_dim] global state
-    avail: Array  # [T+1, N, n_actions] bool (all True, width 1, for continuous actions)
-    actions: Array  # [T, N] int32, or [T, N, action_dim] pre-squash samples
-    action_inputs: Array  # [T, N, A]: one-hot (discrete) or squashed (continuous) actions
-    reward: Array  # [T] team reward, 0 on padding
-    terminated: Array  # [T] bool: a true end at step t (no bootstrap)
-    mask: Array  # [T] bool: step t is a real transition
-    won: Array  # [] bool: the episode was won (False where the env has no notion of it)
-
-    @property
-    def episode_return(self) -> Array:
-        return jnp.sum(self.reward * self.mask, axis=-1)
-
-    @property
-    def length(self) -> Array:
-        return jnp.sum(self.mask, axis=-1)
 
 
 @struct.dataclass
@@ -114,8 +90,3 @@ def cut_episodes(episodes: Episode, length: int) -> Episode:
         terminated=episodes.terminated[:, steps],
         mask=episodes.mask[:, steps],
     )
-
-
-def time_major(episodes: Episode) -> Episode:
-    """``[B, T, ...] -> [T, B, ...]`` for every per-step leaf (``won`` stays ``[B]``)."""
-    return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1) if x.ndim >= 2 else x, episodes)

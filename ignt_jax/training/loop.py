@@ -24,9 +24,10 @@ from flax import struct
 
 import envs
 from envs.core import Env
+from ignt_jax.algos import make_algorithm
 from ignt_jax.algos.base import Algorithm, ExecuteFn, LearnerState, UpdateFn
-from ignt_jax.algos.registry import make_algorithm
-from ignt_jax.buffer import (
+from ignt_jax.config import Config, ConfigError
+from ignt_jax.training.buffer import (
     EpisodeBuffer,
     buffer_add,
     buffer_init,
@@ -34,8 +35,7 @@ from ignt_jax.buffer import (
     cut_episodes,
     time_outs_terminal,
 )
-from ignt_jax.config import Config, ConfigError
-from ignt_jax.rollout import run_episodes
+from ignt_jax.training.rollout import run_episodes
 
 Array = jax.Array
 

@@ -2,7 +2,7 @@
 
 Both are off by default and need their optional packages (``pip install 'ignt-jax[log]'``:
 ``tensorboardX``, ``wandb``), imported only when a sink is made. Every sink takes the rows the
-training driver writes to ``metrics.csv`` (one per seed per evaluation, ``ignt_jax.metrics``)
+training driver writes to ``metrics.csv`` (one per seed per evaluation, ``ignt_jax.io.metrics``)
 and logs each numeric column against ``env_steps``, one stream per seed:
 
 * :class:`TensorBoardSink`: ``run_dir/tensorboard/seed_{seed}/`` event files, one scalar tag

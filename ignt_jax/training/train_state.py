@@ -21,14 +21,14 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from ignt_jax.checkpoint import (
+from ignt_jax.io.checkpoint import (
     CheckpointError,
     list_checkpoints,
     load_metadata,
     restore_checkpoint,
     save_checkpoint,
 )
-from ignt_jax.loop import TrainCarry
+from ignt_jax.training.loop import TrainCarry
 
 
 def _with_buffer_slots(carry: TrainCarry, filled: int) -> TrainCarry:

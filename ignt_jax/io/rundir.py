@@ -122,7 +122,7 @@ def claim_fresh(run_dir: Path, overwrite: bool) -> list[str]:
 
 
 def _is_temp(name: str) -> bool:
-    """The temp-file names of :func:`ignt_jax.checkpoint.atomic_write`: ``.NAME.XXXX.tmp``."""
+    """The temp-file names of :func:`ignt_jax.io.checkpoint.atomic_write`: ``.NAME.XXXX.tmp``."""
     return name.startswith(".") and name.endswith(".tmp")
 
 

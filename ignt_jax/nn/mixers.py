@@ -1,4 +1,4 @@
-"""Value mixers (VDN, QMIX, QTRAN-base, FOP), QTRAN's losses and the soft value (docs/design.md §6.2).
+"""Value mixers (VDN, QMIX, QTRAN-base, FOP) and the soft value (docs/design.md §6.2).
 
 Every module broadcasts over any leading batch dims ``...`` (time, batch, seeds), so that one
 call mixes a whole ``[T, B, ...]`` batch. Individual utilities enter as ``qs [..., N]``; in the
@@ -19,18 +19,9 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from ignt_jax.networks import ConcatDense
+from ignt_jax.nn.networks import ConcatDense
 
 Array = jax.Array
-
-
-def masked_mean(x: Array, mask: Array) -> Array:
-    """``Σ mask·x / Σ mask`` over the entries of ``x`` (PyMARL's masked average), ``mask``
-    broadcast to ``x``'s shape first (``mask [T, B, 1]`` with ``x [T, B, N]`` averages over
-    all ``N`` entries of each real step); an all-padded batch gives 0, not NaN."""
-    x = jnp.asarray(x)
-    mask = jnp.broadcast_to(jnp.asarray(mask, x.dtype), x.shape)
-    return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
 
 
 class VDNMixer(nn.Module):
@@ -48,7 +39,7 @@ class QMixer(nn.Module):
     ``hidden = elu(qs · |W1(s)| + b1(s))``, ``Q_tot = hidden · |W_final(s)| + V(s)`` with
     ``W1, W_final``: ``Dense(hypernet_embed) → ReLU → Dense`` (``hypernet_layers=2``) or one
     ``Dense`` (``hypernet_layers=1``), ``b1``: one ``Dense``, ``V``: ``Dense(embed) → ReLU →
-    Dense(1)`` (PyTorch's initialisation comes from ``ignt_jax.torch_init``, as for every
+    Dense(1)`` (PyTorch's initialisation comes from ``ignt_jax.nn.torch_init``, as for every
     network of a PyTorch reference). ``|·|`` makes
     ``∂Q_tot/∂Q_i ≥ 0`` (monotonicity, the IGM sufficient condition).
     ``qs [..., N]``, ``state [..., S]`` (its leading dims broadcast against ``qs``'s) ``-> [...]``.
@@ -145,40 +136,6 @@ class QTranJoint(nn.Module):
             )
         v = _mlp(v_in, (self.hidden, self.hidden, 1), "V")
         return q_jt[..., 0], jnp.broadcast_to(v[..., 0], lead)
-
-
-def qtran_losses(
-    q_jt: Array,
-    v: Array,
-    q_jt_opt: Array,
-    sum_q_chosen: Array,
-    sum_q_opt: Array,
-    td_target: Array,
-    mask: Array,
-    opt_coef: float = 1.0,
-    nopt_coef: float = 0.1,
-) -> dict[str, Array]:
-    """QTRAN-base's loss ``L = L_td + opt_coef·L_opt + nopt_coef·L_nopt`` (PyMARL's learner).
-
-    Inputs are ``[...]`` (e.g. ``[T, B]``), ``mask`` in {0, 1} marks real steps:
-      * ``q_jt = Q_jt(s, u)`` at the taken action, ``v = V_jt(s)``;
-      * ``q_jt_opt = Q_jt(s, ū)`` at the individually greedy action ``ū`` (the current
-        network, not the target, as in PyMARL);
-      * ``sum_q_chosen = Σ_i Q_i(τ_i, u_i)``, ``sum_q_opt = Σ_i max_a Q_i(τ_i, a)``;
-      * ``td_target`` = ``r + γ(1 - term) Q_jt⁻(s', ū')`` (or a λ-return).
-
-    ``L_td = mean_m (q_jt - sg(td_target))²``;
-    ``L_opt = mean_m (sum_q_opt - sg(q_jt_opt) + v)²``;
-    ``L_nopt = mean_m min(sum_q_chosen - sg(q_jt) + v, 0)²``.
-    Stop-gradients ``sg`` exactly where PyMARL ``.detach()``es: the target, and ``Q_jt`` inside
-    the opt / nopt terms, so those two train the individual ``Q_i`` and ``V`` only, and ``Q_jt``
-    is trained by ``L_td`` alone. ``mean_m`` is ``Σ mask·x / Σ mask``.
-    """
-    sg = jax.lax.stop_gradient
-    td = masked_mean((q_jt - sg(td_target)) ** 2, mask)
-    opt = masked_mean((sum_q_opt - sg(q_jt_opt) + v) ** 2, mask)
-    nopt = masked_mean(jnp.minimum(sum_q_chosen - sg(q_jt) + v, 0.0) ** 2, mask)
-    return {"loss": td + opt_coef * opt + nopt_coef * nopt, "td": td, "opt": opt, "nopt": nopt}
 
 
 class FOPMixer(nn.Module):

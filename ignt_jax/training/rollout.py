@@ -17,14 +17,9 @@ import jax.numpy as jnp
 
 from envs.core import Env
 from ignt_jax.algos.base import ActFn, ExecuteFn
-from ignt_jax.buffer import Episode
+from ignt_jax.algos.episode import Episode, action_input_dim
 
 Array = jax.Array
-
-
-def action_input_dim(env: Env) -> int:
-    """Width of the last-action part of the agent input."""
-    return env.n_actions if env.discrete else env.action_dim
 
 
 def to_env_actions(env: Env, actions: Array) -> tuple[Array, Array]:

@@ -17,7 +17,7 @@ import optax
 from envs.core import Env
 from ignt_jax.algos.mac import init_critic, joint_value, make_nets, own_action_values
 from ignt_jax.config import Config
-from ignt_jax.networks import agent_inputs
+from ignt_jax.nn.networks import agent_inputs
 
 Array = jax.Array
 
@@ -27,7 +27,7 @@ def sample_joint_actions(env: Env, key: Array, n: int) -> tuple[Array, Array]:
 
     Discrete: uniform over each agent's available actions, ``u`` one-hot. Continuous: env
     actions uniform on the box, ``u`` their pre-squash value (``arctanh`` of the box-scaled
-    action, as :func:`ignt_jax.rollout.to_env_actions` inverts).
+    action, as :func:`ignt_jax.training.rollout.to_env_actions` inverts).
     """
     _, state = env.reset(jax.random.PRNGKey(0))
     if env.discrete:

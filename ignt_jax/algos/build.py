@@ -1,7 +1,7 @@
-"""Algorithm names -> builders: ``X`` (value-based or FOP), ``X_ignt`` and ``X_mac``.
+"""An algorithm from its config: the builder of the family that the registry's spec names
+(``Config.family``, :mod:`ignt_jax.registry`): ``value``, ``fop`` or ``mac``.
 
-``X_ignt`` is IGNT-MAC with X's critic structure and the IGNT transform; ``X_mac`` is the same
-actor-critic with the identity transform (the ablation that isolates the transform).
+The families' modules are imported on demand, so building one compiles none of the others.
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from ignt_jax.checkpoint import atomic_write
+from ignt_jax.io.checkpoint import atomic_write
 
 CSV_NAME = "metrics.csv"
 JSONL_NAME = "metrics.jsonl"

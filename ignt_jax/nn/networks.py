@@ -11,7 +11,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from ignt_jax.recurrence import gru_sequence
+from ignt_jax.nn.recurrence import gru_sequence
 
 Array = jax.Array
 
@@ -81,7 +81,7 @@ def unroll(module: RecurrentAgent, params, inputs: Array, h0: Array) -> tuple[Ar
 
     The same numbers as ``lax.scan`` over ``module.apply``, computed with the embedding, the
     GRU's input projections and the head outside the loop and a hand-written BPTT
-    (:func:`ignt_jax.recurrence.gru_sequence`): the unroll's gradient is most of an update.
+    (:func:`ignt_jax.nn.recurrence.gru_sequence`): the unroll's gradient is most of an update.
     """
     p = params["params"]
     gru = p["gru"]

@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ignt_jax.metrics import CSV_NAME, read_csv_rows
+from ignt_jax.io.metrics import CSV_NAME, read_csv_rows
 
 Spread = Literal["minmax", "std"]
 _SPREAD_LABEL = {"minmax": "min–max over seeds", "std": "±1 std over seeds"}
