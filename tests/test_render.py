@@ -135,7 +135,7 @@ def smac_states(env, steps: int = 1):
 def test_smac_frames_show_teams_bars_deaths_and_attacks():
     from envs.smac.render import ALLY_COLOR, ENEMY_COLOR, HEALTH_COLOR, SHIELD_COLOR
     from envs.smac.render import render_frames as smac_frames
-    from envs.smac.simulation import ORDER_ATTACK
+    from envs.smac.world import ORDER_ATTACK
 
     env = envs.make("smac:3s_vs_5z")  # stalkers (shields) against zealots
     start = smac_states(env, 0)[0]

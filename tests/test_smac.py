@@ -12,6 +12,7 @@ from envs.core import AutoReset
 from envs.smac import MAPS, SMAC, evaluate, focus_fire_policy
 from envs.smac import simulation as S
 from envs.smac import units as U
+from envs.smac import world as W
 
 # SMAC's sizes (oxwhirl/smac, default options): obs, state, actions, episode limit.
 SMAC_SIZES = {
@@ -169,7 +170,7 @@ def duel(env: SMAC, placements: dict[int, tuple[float, float]]):
     return state.replace(world=w)
 
 
-def run_ticks(env: SMAC, world: S.World, ticks: int) -> S.World:
+def run_ticks(env: SMAC, world: W.World, ticks: int) -> W.World:
     zero = jnp.zeros(env.sim.n_units)
     step = jax.jit(lambda w: S.tick(env.sim, w, zero))
     for _ in range(ticks):
@@ -216,7 +217,7 @@ def test_stalker_hits_zealot_shield_then_regenerates(env_cache):
     assert float(reward) == pytest.approx(13.0 / (1000 / 20))
     assert float(w.cooldown[0]) > 1.0  # weapon cooling down (1.87 game-s)
     # No regeneration for 10 game-s, then +2 shield per game-s.
-    world = w.replace(order=w.order.at[0].set(S.ORDER_STOP), target=w.target.at[0].set(-1))
+    world = w.replace(order=w.order.at[0].set(W.ORDER_STOP), target=w.target.at[0].set(-1))
     world = run_ticks(env, world, 16 * 9)
     assert float(world.shield[3]) == pytest.approx(37.0)
     world = run_ticks(env, world, 16 * 3)
@@ -258,9 +259,9 @@ def test_colossus_line_damage(env_cache):
     # one 1.5 behind it (off the 0.3-deep strip), one far away.
     state = duel(env, {0: (10.0, 16.0), 2: (16.0, 16.0), 3: (16.0, 17.0), 4: (17.6, 16.0)})
     w = state.world.replace(
-        order=state.world.order.at[0].set(S.ORDER_ATTACK), target=state.world.target.at[0].set(2)
+        order=state.world.order.at[0].set(W.ORDER_ATTACK), target=state.world.target.at[0].set(2)
     )
-    w = w.replace(order=w.order.at[2:].set(S.ORDER_STOP), pos=w.pos.at[2:, :].add(0.0))
+    w = w.replace(order=w.order.at[2:].set(W.ORDER_STOP), pos=w.pos.at[2:, :].add(0.0))
     w = run_ticks(env, w, 1)
     # 2 beams x (10 + 5 vs light) on each zergling on the strip (+ zerg regeneration).
     regen = 0.2734 / 16
@@ -273,7 +274,7 @@ def test_kill_and_win_bonus(env_cache):
     env = get_env(env_cache, "8m")
     state = duel(env, {0: (10.0, 16.0), 8: (14.0, 16.0)})
     w = state.world.replace(health=state.world.health.at[8].set(5.0))
-    w = w.replace(order=w.order.at[8].set(S.ORDER_STOP), cooldown=w.cooldown.at[8].set(5.0))
+    w = w.replace(order=w.order.at[8].set(W.ORDER_STOP), cooldown=w.cooldown.at[8].set(5.0))
     state = state.replace(world=w)
     actions = jnp.zeros(8, jnp.int32).at[0].set(6)
     _, _nxt, reward, done, info = env.step(jax.random.PRNGKey(0), state, actions)
@@ -391,3 +392,33 @@ def test_mmm_outcomes(env_cache):
         get_env(env_cache, "8m").reset(jax.random.PRNGKey(0))[1].world.replace(health=jnp.zeros(16))
     )
     assert bool(draw) and not bool(lost) and not bool(won)
+
+
+def test_the_smac_modules_import_one_way():
+    """world <- ai <- simulation <- env: the data module imports neither the tick nor the AI,
+    and no module of envs.smac imports one that imports it back (no cycle, no lazy import)."""
+    import ast
+    from pathlib import Path
+
+    package = Path(S.__file__).parent
+    graph = {}
+    for path in package.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        found = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                if node.module == "envs.smac":
+                    found |= {a.name for a in node.names}
+                elif node.module.startswith("envs.smac."):
+                    found.add(node.module.split(".")[2])
+        graph[path.stem] = found - {path.stem}
+    assert graph["world"] <= {"units", "maps"}
+    assert "simulation" not in graph["ai"]
+
+    def reaches(start, goal, seen=()):
+        return any(
+            n == goal or (n not in seen and reaches(n, goal, (*seen, n)))
+            for n in graph.get(start, ())
+        )
+
+    assert not [m for m in graph if reaches(m, m)]

@@ -17,6 +17,7 @@ import pytest
 import envs
 from envs.smac import simulation as S
 from envs.smac import units as U
+from envs.smac import world as W
 from envs.smac.maps import MapSpec
 
 # SC2 stock weapon cooldowns in game-s (SMAC_REFERENCE §1b, from TT/WD), written out here so
@@ -41,10 +42,10 @@ def expected_period(cooldown_game_s: float) -> int:
     return math.ceil(cooldown_game_s * LOOPS_PER_GAME_S)
 
 
-def duel_sim(name: str) -> S.Sim:
+def duel_sim(name: str) -> W.Sim:
     """A 1-v-1 of two ``name`` units on the open map (enemy attack-moves to the ally)."""
     spec = MapSpec("duel", (name,), (name,), (9.0, 16.0), (23.0, 16.0), 100, "duel", (), "open")
-    return S.make_sim(spec)
+    return W.make_sim(spec)
 
 
 def volley_ticks(name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -60,33 +61,33 @@ def volley_ticks(name: str) -> tuple[np.ndarray, np.ndarray]:
     gap = ro.radius[0] + ro.radius[1] + min(0.05, float(ro.range[0]) / 2)
     pos = jnp.array([[12.0, 16.0], [12.0 + gap, 16.0]])
     full_hp, full_sh = jnp.asarray(ro.health), jnp.asarray(ro.shield)
-    world = S.World(
+    world = W.World(
         pos=pos,
         health=full_hp,
         shield=full_sh,
         energy=jnp.zeros(2),
         cooldown=jnp.zeros(2),
         since_damage=jnp.zeros(2),
-        order=jnp.array([S.ORDER_ATTACK, S.ORDER_ATTACK_MOVE]),
+        order=jnp.array([W.ORDER_ATTACK, W.ORDER_ATTACK_MOVE]),
         target=jnp.array([1, 0], jnp.int32),
         dest=pos,
         healing=jnp.zeros(2, bool),
     )
     no_jitter = jnp.zeros(2)
 
-    def body(w: S.World, _):
+    def body(w: W.World, _):
         nxt = S.tick(sim, w, no_jitter)
         lost = (w.health + w.shield) - (nxt.health + nxt.shield)
         return nxt.replace(health=full_hp, shield=full_sh), lost
 
-    ticks = HORIZON_STEPS * S.TICKS_PER_STEP
+    ticks = HORIZON_STEPS * W.TICKS_PER_STEP
     _, lost = jax.jit(lambda w: jax.lax.scan(body, w, None, length=ticks))(world)
     hit = np.asarray(lost) > U.ARMOR_FLOOR / 2  # [ticks, 2]; regen per tick is < 0.02
     return np.flatnonzero(hit[:, 1]), np.flatnonzero(hit[:, 0])
 
 
 def test_reference_cooldowns_and_step_are_the_code_s():
-    assert S.TICKS_PER_STEP == SMAC_STEP_MUL and S.DT == 1.0 / LOOPS_PER_GAME_S
+    assert W.TICKS_PER_STEP == SMAC_STEP_MUL and W.DT == 1.0 / LOOPS_PER_GAME_S
     for name, cooldown in REFERENCE_COOLDOWN.items():
         assert U.UNIT_TYPES[name].cooldown == pytest.approx(cooldown)
     armed = {n for n, u in U.UNIT_TYPES.items() if u.hits > 0}

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs.smac import units as U
-from envs.smac.simulation import Sim, World
+from envs.smac.world import Sim, World
 
 Array = jax.Array
 _FAR = 1e6

@@ -20,6 +20,7 @@ from flax import struct
 from envs.core import Box, Discrete, Env
 from envs.smac import simulation as S
 from envs.smac import units as U
+from envs.smac import world as W
 from envs.smac.maps import MAP_SIZE, MAPS, formation, sort_allies
 
 Array = jax.Array
@@ -45,7 +46,7 @@ class SMACState:
     """``world``: every unit (allies then enemies); ``last_actions [N]`` (-1 after reset);
     ``time``: steps taken."""
 
-    world: S.World
+    world: W.World
     last_actions: Array
     time: Array
 
@@ -60,7 +61,7 @@ class SMAC(Env):
         if spawn_noise < 0:
             raise ValueError(f"spawn_noise must be >= 0, got {spawn_noise}")
         self.spec = spec = MAPS[map_name]
-        self.sim = S.make_sim(spec)
+        self.sim = W.make_sim(spec)
         self.spawn_noise = float(spawn_noise)
         self.num_agents = spec.n_agents
         self.n_enemies = spec.n_enemies
@@ -136,14 +137,14 @@ class SMAC(Env):
             pos = pos + jax.random.uniform(
                 key, pos.shape, minval=-self.spawn_noise, maxval=self.spawn_noise
             )
-        world = S.World(
+        world = W.World(
             pos=pos,
             health=jnp.asarray(ro.health),
             shield=jnp.asarray(ro.shield),
             energy=jnp.where(jnp.asarray(ro.healer), U.ENERGY_START, 0.0),
             cooldown=jnp.zeros(n_units),
             since_damage=jnp.full(n_units, 2 * U.SHIELD_REGEN_DELAY),
-            order=jnp.where(jnp.asarray(ro.is_ally), S.ORDER_STOP, S.ORDER_ATTACK_MOVE),
+            order=jnp.where(jnp.asarray(ro.is_ally), W.ORDER_STOP, W.ORDER_ATTACK_MOVE),
             target=jnp.full(n_units, -1, jnp.int32),
             dest=jnp.asarray(self.start_dest, jnp.float32),
             healing=jnp.zeros(n_units, bool),
@@ -162,7 +163,7 @@ class SMAC(Env):
         alive = state.world.alive[: self.num_agents]
         return jnp.where(ok, actions, jnp.where(alive, 1, 0)).astype(jnp.int32)
 
-    def orders_from_actions(self, w: S.World, actions: Array) -> S.World:
+    def orders_from_actions(self, w: W.World, actions: Array) -> W.World:
         """Turn the agents' (executed) actions into this step's unit orders."""
         n = self.num_agents
         healer = jnp.asarray(self.sim.roster.healer[:n])
@@ -171,7 +172,7 @@ class SMAC(Env):
         step = jnp.asarray(DIRECTIONS)[jnp.clip(actions - 2, 0, 3)] * MOVE_AMOUNT
         j = actions - N_NO_ATTACK
         target = jnp.where(attack, jnp.where(healer, j, n + j), -1)
-        order = jnp.where(move, S.ORDER_MOVE, jnp.where(attack, S.ORDER_ATTACK, S.ORDER_STOP))
+        order = jnp.where(move, W.ORDER_MOVE, jnp.where(attack, W.ORDER_ATTACK, W.ORDER_STOP))
         dest = jnp.where(move[:, None], w.pos[:n] + step, w.pos[:n])
         return w.replace(
             order=w.order.at[:n].set(order),
@@ -198,7 +199,7 @@ class SMAC(Env):
         }
         return self.get_obs(state), state, reward, lost | won | draw, info
 
-    def outcome(self, w: S.World) -> tuple[Array, Array, Array]:
+    def outcome(self, w: W.World) -> tuple[Array, Array, Array]:
         """``(lost, won, draw)`` as SMAC's ``update_units`` (MMM: medivacs alone lose)."""
         n = self.num_agents
         ro = self.sim.roster
@@ -213,7 +214,7 @@ class SMAC(Env):
         draw = (n_a == 0) & (n_e == 0) & ~lost
         return lost, won, draw
 
-    def reward(self, before: S.World, after: S.World, won: Array) -> Array:
+    def reward(self, before: W.World, after: W.World, won: Array) -> Array:
         """SMAC's dense reward, scaled so that a perfect episode returns 20."""
         n = self.num_agents
         was = before.alive[n:]
@@ -239,7 +240,7 @@ class SMAC(Env):
         cx = jnp.trunc(pos[:, 0:1] + DIRECTIONS[None, :, 0] * half).astype(jnp.int32)
         cy = jnp.trunc(pos[:, 1:2] + DIRECTIONS[None, :, 1] * half).astype(jnp.int32)
         inside = (cx >= 0) & (cx < MAP_SIZE) & (cy >= 0) & (cy < MAP_SIZE)
-        box = S.as_box(self.sim.path_grid)
+        box = W.as_box(self.sim.path_grid)
         if box is not None:  # rectangular pathable area: no gather needed
             (x0, y0), (x1, y1) = box
             moves = (cx >= x0) & (cx < x1) & (cy >= y0) & (cy < y1)

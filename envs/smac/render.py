@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from envs.smac.env import SMAC, SMACState
-from envs.smac.simulation import ORDER_ATTACK, ORDER_ATTACK_MOVE
+from envs.smac.world import ORDER_ATTACK, ORDER_ATTACK_MOVE
 
 ALLY_COLOR = (0.2, 0.4, 0.85)
 ENEMY_COLOR = (0.85, 0.25, 0.2)
