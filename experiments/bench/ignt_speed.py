@@ -83,7 +83,7 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
     import numpy as np
 
     from ignt_jax.config import Config
-    from ignt_jax.loop import make_train, seed_keys, vmap_seeds
+    from ignt_jax.training.loop import make_train, seed_keys, vmap_seeds
 
     runs = {}
     for name, fields in spec["variants"].items():

@@ -12,6 +12,7 @@ SMAC's does. Writes the table as ``ignt_speed.py --hours-table`` writes its own 
 is the preset's name, ``mpe``), with the rates and the load beside it:
 
     python experiments/bench/mpe_rates.py          # -> experiments/bench/results/mpe_rates.json
+    python experiments/bench/mpe_rates.py --update --algos qtran_ignt --chunk-iterations 5
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ def measure(algo: str, args: argparse.Namespace) -> dict[str, Any]:
     fields = fields_for(PRESET, algo, ENV, args.chunk_iterations, seeds=args.seeds)
     spec = {"variants": {PRESET: fields}, "rounds": args.rounds, "warmup": args.warmup}
     result = run_worker(spec, args.timeout)
+    settings = {k: getattr(args, k) for k in ("seeds", "rounds", "warmup", "chunk_iterations")}
+    result = result | {"settings": settings, "date": time.strftime("%Y-%m-%d")}
     if "error" in result:
         return {"row": {"error": result["error"][-300:]}, "raw": result}
     run = result[PRESET]
@@ -58,20 +61,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--chunk-iterations", type=int, default=20, help="8 x 25 env steps each")
     p.add_argument("--timeout", type=float, default=240.0, help="seconds per algorithm")
     p.add_argument("--out", default=str(OUT))
+    p.add_argument(
+        "--update", action="store_true", help="keep --out's rows of the algorithms not run"
+    )
     args = p.parse_args(argv)
     start = time.time()
     rows, raw = {}, {}
+    if args.update and Path(args.out).is_file():
+        old = json.loads(Path(args.out).read_text())
+        rows, raw = old["hours_per_1e6_env_steps"][ENV], old["runs"]
     for algo in args.algos:
         out = measure(algo, args)
         rows[f"{algo} x{args.seeds}"], raw[algo] = out["row"], out["raw"]
         print(json.dumps({algo: out["row"]}), file=sys.stderr, flush=True)
     report = {
         "hours_per_1e6_env_steps": {ENV: rows},
-        "settings": {k: getattr(args, k) for k in ("seeds", "rounds", "warmup", "chunk_iterations")}
-        | {"preset": PRESET, "env": ENV, "cpu_count": os.cpu_count()},
-        "date": time.strftime("%Y-%m-%d"),
+        "settings": {"preset": PRESET, "env": ENV, "cpu_count": os.cpu_count()},
         "wall_s": round(time.time() - start),
-        "runs": raw,
+        "runs": raw,  # per algorithm: its chunks, its load, its settings and date
     }
     text = json.dumps(report, indent=1)
     print(text)

@@ -31,10 +31,10 @@ import jax
 
 import envs
 from experiments.bench.settings import jaxmarl_settings
-from ignt_jax.algos.registry import make_algorithm
-from ignt_jax.buffer import buffer_sample
+from ignt_jax.algos.build import make_algorithm
 from ignt_jax.config import Config
-from ignt_jax.loop import iteration, make_train, seed_keys, vmap_seeds
+from ignt_jax.training.buffer import buffer_sample
+from ignt_jax.training.loop import iteration, make_train, seed_keys, vmap_seeds
 
 
 def prepared_update(algo_name: str, seeds: int, env_name: str | None, fill_iterations: int = 5):

@@ -62,7 +62,7 @@ def worker(fields: dict[str, Any]) -> dict[str, Any]:
 
     import envs
     from ignt_jax.config import Config
-    from ignt_jax.loop import make_train, seed_keys, vmap_seeds
+    from ignt_jax.training.loop import make_train, seed_keys, vmap_seeds
 
     config = Config(**fields)
     env = envs.make(config.env, **config.env_params)
@@ -124,7 +124,7 @@ def interleaved_worker(spec: dict[str, Any]) -> dict[str, Any]:
     import jax
 
     from ignt_jax.config import Config
-    from ignt_jax.loop import make_train, seed_keys, vmap_seeds
+    from ignt_jax.training.loop import make_train, seed_keys, vmap_seeds
 
     runs = {}
     for name, overrides in spec["variants"].items():

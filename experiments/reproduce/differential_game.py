@@ -29,11 +29,11 @@ import jax.numpy as jnp
 
 import envs
 from experiments.reproduce.driver import game_parser, load_experiment, plan_runs
-from ignt_jax.algos.registry import make_algorithm
+from ignt_jax.algos.build import make_algorithm
 from ignt_jax.config import Config
-from ignt_jax.critic_fit import fit_joint_critic, sample_joint_actions
-from ignt_jax.loop import train_seeds
-from ignt_jax.rollout import to_env_actions
+from ignt_jax.training.critic_fit import fit_joint_critic, sample_joint_actions
+from ignt_jax.training.loop import train_seeds
+from ignt_jax.training.rollout import to_env_actions
 
 
 def final_joint_actions(algo: str, seeds: int, **overrides) -> list[dict]:

@@ -137,7 +137,7 @@ def last_chunk(rows: list[dict[str, str]]) -> list[dict[str, str]]:
 
 def is_finished(run_dir: Path, total_steps: int) -> bool:
     """Whether the run's metrics have reached ``total_steps`` real env steps on every seed
-    (the training loop's stop rule, ``ignt_jax.loop.budget_reached``)."""
+    (the training loop's stop rule, ``ignt_jax.training.loop.budget_reached``)."""
     metrics = run_dir / "metrics.csv"
     if not metrics.is_file():
         return False
@@ -227,7 +227,7 @@ def merge_task(task: Task, algos: list[str], results: Path) -> Path | None:
 
 
 def plot_task(task: Task, merged: Path) -> None:
-    from ignt_jax.plotting import plot_learning_curve
+    from ignt_jax.io.plotting import plot_learning_curve
 
     plot_learning_curve(
         merged,

@@ -25,8 +25,8 @@ import numpy as np
 import envs
 from experiments.reproduce.driver import game_parser, load_experiment, plan_runs, write_json
 from ignt_jax.config import Config
-from ignt_jax.critic_fit import fit_joint_critic
-from ignt_jax.loop import train_seeds
+from ignt_jax.training.critic_fit import fit_joint_critic
+from ignt_jax.training.loop import train_seeds
 
 
 def greedy_payoffs(algo: str, seeds: int, **overrides) -> list[float]:
