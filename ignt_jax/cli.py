@@ -74,7 +74,7 @@ try:  # the saved policies (ignt_jax/policy.py)
     from ignt_jax.policy import save_policy
 except ImportError:
     save_policy = None
-try:  # optional TensorBoard / Weights & Biases logging (ignt_jax/sinks.py)
+try:  # optional TensorBoard / Weights & Biases logging (ignt_jax/io/sinks.py)
     from ignt_jax.io.sinks import make_sinks
 except ImportError:
     make_sinks = None

@@ -19,11 +19,12 @@ from ignt_jax.algos.common import episode_inputs
 from ignt_jax.algos.episode import time_major
 from ignt_jax.algos.mac import (
     joint_value,
+    loss_hyperparameters,
     mac_losses,
     make_nets,
     own_action_values,
 )
-from ignt_jax.algos.soft import target_entropy, temperature
+from ignt_jax.algos.soft import Temperature, temperature
 from ignt_jax.config import ACTOR_ESTIMATORS, Config
 from ignt_jax.nn.losses import masked_mean
 from ignt_jax.nn.networks import categorical_log_probs, unroll
@@ -58,14 +59,14 @@ def problem(algo: str, estimator: str = "exact"):
 def loss_of(config: Config, env, ep):
     """``mac_losses``' total loss as a function of the parameters and the key (targets: the
     critic itself)."""
-    nets, ent = make_nets(config, env), target_entropy(config, env)
-    return lambda p, key: mac_losses(nets, config, ent, p, p["critic"], ep, key, jnp.int32(0))[0]
+    nets, hyper = make_nets(config, env), loss_hyperparameters(config, env)
+    return lambda p, key: mac_losses(nets, p, p["critic"], ep, key, jnp.int32(0), **hyper)[0]
 
 
 def true_gradient(config: Config, params: dict, ep):
     """``∇`` of the objective, its expectation over the 4 available joint actions written out."""
     nets = make_nets(config, ENV)
-    alpha = temperature(config, params, jnp.int32(0))
+    alpha = temperature(Temperature.of(config), params["log_alpha"], jnp.int32(0))
     inputs = episode_inputs(ep)
     h0 = jnp.zeros((ep.reward.shape[1], nets.n_agents, nets.encoder.hidden_dim))
     feats = jax.vmap(lambda enc: unroll(nets.encoder, enc, inputs, h0)[0][:-1])(

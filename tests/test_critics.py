@@ -8,8 +8,7 @@ import pytest
 
 from ignt_jax.algos import make_algorithm
 from ignt_jax.algos.episode import time_major
-from ignt_jax.algos.mac import mac_losses, make_nets
-from ignt_jax.algos.soft import target_entropy
+from ignt_jax.algos.mac import loss_hyperparameters, mac_losses, make_nets
 from ignt_jax.config import Config, ConfigError
 from tests.inline_envs import SMALL_NETS, CountdownEnv, learner_and_batch
 
@@ -77,11 +76,11 @@ def test_targets_and_actor_use_the_lower_critic(algo):
     )
     params_two = learner.params | {"critic": stacked}
     nets = make_nets(one, env)
-    ent = target_entropy(one, env)
     key, t_env = jax.random.PRNGKey(2), jnp.int32(0)
 
     def losses(config):
-        return jax.jit(lambda p, t: mac_losses(nets, config, ent, p, t, ep, key, t_env)[1])
+        hyper = loss_hyperparameters(config, env)
+        return jax.jit(lambda p, t: mac_losses(nets, p, t, ep, key, t_env, **hyper)[1])
 
     m1 = losses(one)(learner.params, learner.params["critic"])
     m2 = losses(two)(params_two, stacked)
@@ -164,13 +163,12 @@ def test_onehot_gathers_leave_the_losses_and_gradients_unchanged(algo, monkeypat
     def loss(p):
         return mac_losses(
             nets,
-            config,
-            target_entropy(config, env),
             p,
             p["critic"],
             ep,
             jax.random.PRNGKey(4),
             jnp.int32(0),
+            **loss_hyperparameters(config, env),
         )
 
     (value, metrics), grads = jax.value_and_grad(loss, has_aux=True)(params)

@@ -17,7 +17,7 @@ import pytest
 from ignt_jax.algos.common import make_optimizer
 from ignt_jax.algos.episode import Episode, time_major
 from ignt_jax.algos.mixing import make_joint_mixer
-from ignt_jax.algos.value import make_value, value_loss
+from ignt_jax.algos.value import loss_hyperparameters, make_value, value_loss
 from ignt_jax.config import preset
 from ignt_jax.nn.networks import RecurrentAgent
 from tests import reference_numpy as ref
@@ -91,7 +91,13 @@ def test_first_update_equals_pymarls(algo):
     ep = time_major(as_episode(batch))
     ours = jax.grad(
         lambda p: value_loss(
-            RecurrentAgent(4, A), make_joint_mixer(config, N), config, A, p, learner.params, ep
+            RecurrentAgent(4, A),
+            make_joint_mixer(config, N),
+            A,
+            p,
+            learner.params,
+            ep,
+            **loss_hyperparameters(config),
         )[0]
     )(learner.params)
     ours = ref.as_numpy(ours)

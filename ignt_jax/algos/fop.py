@@ -20,7 +20,7 @@ File and line references below are the release's (``src/...``).
 * Order and optimisers (lines 40-42, 85-89, 98-100, 193-202): the actor is stepped first
   (RMSprop, clipped on its own); the critic target then samples from the stepped actor; each
   critic with its mixer is stepped and clipped on its own.
-* Temperature ``α = max(0.05, 0.5 − t/2e5)`` (lines 54, 120): :func:`ignt_jax.algos.mac.
+* Temperature ``α = max(0.05, 0.5 − t/2e5)`` (lines 54, 120): :func:`ignt_jax.algos.soft.
   temperature` with ``alpha_start 0.5, alpha_finish 0.05, alpha_anneal_steps 90000``, or tuned
   (``alpha_mode: auto``, not in the release).
 * Learning starts once the replay holds ``burn_in_episodes`` episodes (100 in the release:
@@ -48,12 +48,12 @@ from ignt_jax.algos.common import (
     zero_hidden,
 )
 from ignt_jax.algos.episode import Episode, time_major
-from ignt_jax.algos.soft import target_entropy, temperature
+from ignt_jax.algos.soft import Temperature, target_entropy, temperature
 from ignt_jax.config import Config, ConfigError
 from ignt_jax.nn.losses import critics_td_loss, masked_mean
 from ignt_jax.nn.mixers import FOPMixer, soft_value
 from ignt_jax.nn.networks import RecurrentAgent, agent_inputs, masked_logits, unroll
-from ignt_jax.nn.schedules import linear_schedule
+from ignt_jax.nn.schedules import LinearSchedule
 from ignt_jax.nn.targets import td_lambda_targets
 
 Array = jax.Array
@@ -92,6 +92,7 @@ class FOPNets:
     mixer: FOPMixer
     n_agents: int
     n_actions: int
+    soft_values_over_available: bool = False  # V_i over available actions, not all (the release)
 
 
 def make_fop_nets(config: Config, env: Env) -> FOPNets:
@@ -106,16 +107,15 @@ def make_fop_nets(config: Config, env: Env) -> FOPNets:
         mixer=FOPMixer(env.num_agents, config.fop_heads, config.mixing_embed_dim),
         n_agents=env.num_agents,
         n_actions=env.n_actions,
+        soft_values_over_available=config.fop_soft_values == "available",
     )
 
 
 # ----- the ε-mixed policy -----------------------------------------------------------------
-def exploration(config: Config, t_env: Array) -> Array:
-    """ε at ``t_env``: the release's linear ``DecayThenFlatSchedule``
+def exploration(config: Config) -> LinearSchedule:
+    """ε's schedule: the release's linear ``DecayThenFlatSchedule``
     (``components/epsilon_schedules.py`` lines 21-24), 1 → 0.05 over 5e4 steps."""
-    return linear_schedule(
-        config.epsilon_start, config.epsilon_finish, config.epsilon_anneal_steps, t_env
-    )
+    return LinearSchedule(config.epsilon_start, config.epsilon_finish, config.epsilon_anneal_steps)
 
 
 def mixed_policy(logits: Array, eps: Array) -> Array:
@@ -156,7 +156,7 @@ def acting_log_probs(logits: Array, avail: Array, eps: Array) -> Array:
     return jnp.logaddexp(log_uniform, jnp.log1p(-eps) + log_sampled)
 
 
-def make_fop_act(nets: FOPNets, config: Config):
+def make_fop_act(nets: FOPNets, epsilon: LinearSchedule):
     """The ``act`` of FOP (see ``ignt_jax.algos.base.ActFn``): exploring, a draw from
     :func:`acting_log_probs` at ε(t_env) (the release's selector reads ε at the episode's
     starting ``t_env``, ``runners/episode_runner.py``); greedy, the most probable available
@@ -165,7 +165,7 @@ def make_fop_act(nets: FOPNets, config: Config):
     def act(params, hidden, obs, last_action, avail, key, t_env, explore: bool):
         hidden, logits = nets.actor.apply(params["actor"], hidden, agent_inputs(obs, last_action))
         if explore:
-            log_p = acting_log_probs(logits, avail, exploration(config, t_env))
+            log_p = acting_log_probs(logits, avail, epsilon(t_env))
             actions = jax.random.categorical(key, log_p, axis=-1)
         else:
             actions = jnp.argmax(masked_logits(logits, avail), axis=-1)
@@ -189,7 +189,6 @@ def critic_values(nets: FOPNets, q_params, obs: Array) -> Array:
 
 def mixed_values(
     nets: FOPNets,
-    config: Config,
     mixer_params,
     q_all: Array,
     actions: Array,
@@ -202,7 +201,7 @@ def mixed_values(
     (``learners/fop_learner.py`` lines 153-154, 173-174; ``fop_soft_values: available``
     restricts them to the available ones)."""
     onehot = jax.nn.one_hot(actions, nets.n_actions)
-    over = None if config.fop_soft_values == "all" else avail
+    over = avail if nets.soft_values_over_available else None
 
     def one(params, q):
         vs = soft_value(q, alpha, over)
@@ -214,19 +213,21 @@ def mixed_values(
 # ----- the losses -------------------------------------------------------------------------
 def actor_loss(
     nets: FOPNets,
-    config: Config,
-    ent_target: float,
     actor_params: dict,
     log_alpha: Array,
     critic_params: dict,
     ep: Episode,
     alpha: Array,
     eps: Array,
+    *,
+    tune_alpha: bool,
+    ent_target: float,
 ) -> tuple[Array, dict[str, Array]]:
     """``learners/fop_learner.py`` ``train_actor`` (lines 44-89) on time-major episodes:
     ``Σ_a π(α log π − min_c Q_c)`` per agent and step, its masked mean over steps *and agents*
     (the mask repeated per agent, line 50; line 83); the critics held fixed. Plus the
-    temperature loss under ``alpha_mode: auto`` (not in the release)."""
+    temperature loss towards ``ent_target`` when ``tune_alpha`` (``alpha_mode: auto``, not in
+    the release)."""
     B = ep.reward.shape[1]
     h0 = jnp.zeros((B, nets.n_agents, nets.actor.hidden_dim))
     logits, _ = unroll(nets.actor, actor_params, episode_inputs(ep)[:-1], h0)
@@ -238,7 +239,7 @@ def actor_loss(
     loss = masked_mean(per_agent, agent_mask)
     entropy = -jnp.sum(pi * log_pi, axis=-1)
     alpha_loss = 0.0
-    if config.alpha_mode == "auto":
+    if tune_alpha:
         alpha_loss = -log_alpha * jax.lax.stop_gradient(
             masked_mean(ent_target - entropy, agent_mask)
         )
@@ -250,7 +251,6 @@ def actor_loss(
 
 def critic_loss(
     nets: FOPNets,
-    config: Config,
     critic_params: dict,
     target_critic: dict,
     actor_params: dict,
@@ -258,6 +258,9 @@ def critic_loss(
     key: Array,
     alpha: Array,
     eps: Array,
+    *,
+    gamma: float,
+    td_lambda: float,
 ) -> tuple[Array, dict[str, Array]]:
     """``learners/fop_learner.py`` ``train_critic`` (lines 105-191) on time-major episodes:
     the sum over critics of each one's masked MSE to the one target ``y`` (module docstring);
@@ -275,7 +278,6 @@ def critic_loss(
     target_q = critic_values(nets, target_critic["q"], ep.obs[1:])
     next_q = mixed_values(
         nets,
-        config,
         target_critic["mixer"],
         target_q,
         next_actions,
@@ -284,13 +286,12 @@ def critic_loss(
         alpha,
     )  # [C, T, B] (lines 148-162)
     returns = td_lambda_targets(
-        ep.reward, ep.terminated, ep.mask, jnp.min(next_q, axis=0), config.gamma, config.td_lambda
+        ep.reward, ep.terminated, ep.mask, jnp.min(next_q, axis=0), gamma, td_lambda
     )  # line 165
     targets = jax.lax.stop_gradient(returns - alpha * jnp.mean(log_pi_next, axis=-1))  # line 166
     q_all = critic_values(nets, critic_params["q"], ep.obs[:-1])
     q_tot = mixed_values(
         nets,
-        config,
         critic_params["mixer"],
         q_all,
         ep.actions,
@@ -343,32 +344,37 @@ def apply_step(opt: optax.GradientTransformation, grads, state, params, per_crit
 
 def fop_update(
     nets: FOPNets,
-    config: Config,
-    ent_target: float,
     opts: FOPOptimizers,
     learner: LearnerState,
     episodes: Episode,
     key: Array,
     t_env: Array,
+    *,
+    gamma: float,
+    td_lambda: float,
+    alpha_schedule: Temperature,
+    epsilon: LinearSchedule,
+    ent_target: float,
 ) -> tuple[LearnerState, dict[str, Array]]:
     """One release update (``learners/fop_learner.py`` ``train``, lines 98-100): the actor
-    step, then the critics' step with next actions from the stepped actor."""
+    step, then the critics' step with next actions from the stepped actor. The
+    hyperparameters are arguments (:func:`update_hyperparameters` reads them from a config)."""
     ep = time_major(episodes)
     params, opt_state = learner.params, learner.opt_state
-    alpha = jax.lax.stop_gradient(temperature(config, params, t_env))
-    eps = exploration(config, t_env)
+    alpha = jax.lax.stop_gradient(temperature(alpha_schedule, params["log_alpha"], t_env))
+    eps = epsilon(t_env)
 
     def actor_objective(actor_and_alpha):
         return actor_loss(
             nets,
-            config,
-            ent_target,
             actor_and_alpha["actor"],
             actor_and_alpha["log_alpha"],
             params["critic"],
             ep,
             alpha,
             eps,
+            tune_alpha=alpha_schedule.tuned,
+            ent_target=ent_target,
         )
 
     own = {"actor": params["actor"], "log_alpha": params["log_alpha"]}
@@ -380,7 +386,16 @@ def fop_update(
 
     def critic_objective(critic):
         return critic_loss(
-            nets, config, critic, learner.target_params["critic"], actor, ep, key, alpha, eps
+            nets,
+            critic,
+            learner.target_params["critic"],
+            actor,
+            ep,
+            key,
+            alpha,
+            eps,
+            gamma=gamma,
+            td_lambda=td_lambda,
         )
 
     (c_loss, critic_metrics), grads = jax.value_and_grad(critic_objective, has_aux=True)(
@@ -401,9 +416,21 @@ def fop_update(
     return learner.replace(params=new_params, opt_state=new_state), metrics
 
 
+def update_hyperparameters(config: Config, env: Env) -> dict:
+    """:func:`fop_update`'s keyword arguments from ``config`` (and the env's action space, for
+    the target entropy)."""
+    return {
+        "gamma": config.gamma,
+        "td_lambda": config.td_lambda,
+        "alpha_schedule": Temperature.of(config),
+        "epsilon": exploration(config),
+        "ent_target": target_entropy(config, env),
+    }
+
+
 def make_fop(config: Config, env: Env) -> Algorithm:
     nets = make_fop_nets(config, env)
-    ent_target = target_entropy(config, env)
+    hyper = update_hyperparameters(config, env)
     opts = make_fop_optimizers(config)
     n = env.num_agents
 
@@ -431,12 +458,12 @@ def make_fop(config: Config, env: Env) -> Algorithm:
         return LearnerState(params=params, target_params=params, opt_state=opts.init(params))
 
     def update(learner: LearnerState, episodes: Episode, key: Array, t_env: Array):
-        return fop_update(nets, config, ent_target, opts, learner, episodes, key, t_env)
+        return fop_update(nets, opts, learner, episodes, key, t_env, **hyper)
 
     return Algorithm(
         init=init,
         init_hidden=zero_hidden(n, config.hidden_dim),
-        act=make_fop_act(nets, config),
+        act=make_fop_act(nets, hyper["epsilon"]),
         update=update,
         target_update_interval=config.target_update_interval,
     )

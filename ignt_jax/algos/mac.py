@@ -1,4 +1,4 @@
-"""IGNT-MAC: the soft multi-agent actor-critic with X's critic structure (DESIGN.md section 5).
+"""IGNT-MAC: the soft multi-agent actor-critic with X's critic structure (docs/design.md §6.4).
 
 * Actors: individual stochastic policies ``π_i(u_i|τ_i)`` (shared recurrent network):
   categorical with available-action masks, or tanh-squashed Gaussian.
@@ -45,7 +45,7 @@ from ignt_jax.algos.common import (
 )
 from ignt_jax.algos.episode import Episode, action_input_dim, time_major
 from ignt_jax.algos.mixing import JointMixer, make_joint_mixer
-from ignt_jax.algos.soft import target_entropy, temperature
+from ignt_jax.algos.soft import Temperature, target_entropy, temperature
 from ignt_jax.config import Config, ConfigError
 from ignt_jax.nn.losses import critics_td_loss, masked_mean, qtran_losses
 from ignt_jax.nn.mixers import soft_value
@@ -367,15 +367,25 @@ def discrete_actor_loss(
 # ----- the losses -------------------------------------------------------------------------
 def mac_losses(
     nets: MACNets,
-    config: Config,
-    ent_target: float,
     params: dict,
     target_critic: dict,
     ep: Episode,
     key: Array,
     t_env: Array,
+    *,
+    gamma: float,
+    td_lambda: float,
+    alpha_schedule: Temperature,
+    ent_target: float,
+    actor_estimator: str,
+    qtran_opt_coef: float,
+    qtran_nopt_coef: float,
 ) -> tuple[Array, dict[str, Array]]:
     """Critic (Eq. 12), actor (Eqs. 15–16) and temperature losses on time-major episodes.
+
+    The hyperparameters are arguments (:func:`loss_hyperparameters` reads them from a
+    config): ``gamma`` and ``td_lambda`` for the targets, α's schedule and the target entropy
+    (``alpha_schedule.tuned``), the discrete actors' ``actor_estimator``, QTRAN's coefficients.
 
     ``params["critic"]`` and ``target_critic`` hold ``C`` critics on a leading axis: each is
     fitted to one target built from the minimum over the target critics, and the actors
@@ -384,7 +394,7 @@ def mac_losses(
     T, B = ep.reward.shape
     n, hdim = nets.n_agents, nets.encoder.hidden_dim
     key_next, key_others, key_cont = jax.random.split(key, 3)
-    alpha = jax.lax.stop_gradient(temperature(config, params, t_env))
+    alpha = jax.lax.stop_gradient(temperature(alpha_schedule, params["log_alpha"], t_env))
     inputs = episode_inputs(ep)  # [T+1, B, N, in]
     h0 = jnp.zeros((B, n, hdim))
     actor_out, _ = unroll(nets.actor, params["actor"], inputs, h0)  # [T+1, B, N, out]
@@ -400,7 +410,7 @@ def mac_losses(
     def values(critic, f, u, state, av):
         """One critic's joint value at ``u``, with FOP's soft values where its mixer needs them."""
         vs = None
-        if config.mixer == "fop":
+        if nets.mixer.kind == "fop":
             _, _, vs = own_action_values(nets, critic, f, u, state, av, alpha)
         return joint_value(nets, critic, f, u, state, vs)
 
@@ -411,7 +421,7 @@ def mac_losses(
     target_next = each_critic(target_critic, target_feats[:, 1:], u_next, ep.state[1:], avail[1:])
     next_v = jnp.min(target_next.q_jt, axis=0) - alpha * logp_next
     targets = jax.lax.stop_gradient(
-        td_lambda_targets(ep.reward, ep.terminated, ep.mask, next_v, config.gamma, config.td_lambda)
+        td_lambda_targets(ep.reward, ep.terminated, ep.mask, next_v, gamma, td_lambda)
     )
     taken = each_critic(params["critic"], feats[:, :-1], u_taken, ep.state[:-1], avail[:-1])
     metrics = {
@@ -419,7 +429,7 @@ def mac_losses(
         "q_taken": masked_mean(taken.q_jt[0], mask),
         "log_det_abs": masked_mean(jnp.abs(taken.log_det), mask),
     }
-    if config.mixer == "qtran":
+    if nets.mixer.kind == "qtran":
         # The policies' modes stand in for QTRAN's greedy actions.
         _, u_opt = policy_mode(nets, actor_out_sg[:-1], avail[:-1])
         opt = each_critic(params["critic"], feats[:, :-1], u_opt, ep.state[:-1], avail[:-1])
@@ -433,8 +443,8 @@ def mac_losses(
                 sum_q_opt=jnp.sum(opt.qs, axis=-1),
                 td_target=targets,
                 mask=mask,
-                opt_coef=config.qtran_opt_coef,
-                nopt_coef=config.qtran_nopt_coef,
+                opt_coef=qtran_opt_coef,
+                nopt_coef=qtran_nopt_coef,
             )
 
         q = jax.vmap(qtran_parts)(taken, opt)  # every part [C]
@@ -468,7 +478,7 @@ def mac_losses(
             return jnp.min(q_alt, axis=0)
 
         actor_loss, entropy = discrete_actor_loss(
-            config.actor_estimator,
+            actor_estimator,
             nets,
             actor_out[:-1],
             actor_out_sg[:-1],
@@ -491,7 +501,7 @@ def mac_losses(
         entropy = jnp.broadcast_to((-logp / n)[..., None], (T, B, n))
     # Temperature (auto mode): raise α while the entropy is below its target.
     alpha_loss = 0.0
-    if config.alpha_mode == "auto":
+    if alpha_schedule.tuned:
         alpha_loss = -params["log_alpha"] * jax.lax.stop_gradient(
             masked_mean(ent_target - entropy, mask[..., None])
         )
@@ -503,6 +513,20 @@ def mac_losses(
     }
     loss = critic_loss + actor_loss + alpha_loss
     return loss, metrics | {"loss": loss}
+
+
+def loss_hyperparameters(config: Config, env: Env) -> dict:
+    """:func:`mac_losses`' keyword arguments from ``config`` (and the env's action space, for
+    the target entropy)."""
+    return {
+        "gamma": config.gamma,
+        "td_lambda": config.td_lambda,
+        "alpha_schedule": Temperature.of(config),
+        "ent_target": target_entropy(config, env),
+        "actor_estimator": config.actor_estimator,
+        "qtran_opt_coef": config.qtran_opt_coef,
+        "qtran_nopt_coef": config.qtran_nopt_coef,
+    }
 
 
 def make_optimizer_tree(config: Config, params: dict) -> optax.GradientTransformation:
@@ -521,7 +545,7 @@ def make_optimizer_tree(config: Config, params: dict) -> optax.GradientTransform
 def make_mac(config: Config, env: Env) -> Algorithm:
     """IGNT-MAC (``*_ignt``) or its ablation without the transform (``*_mac``)."""
     nets = make_nets(config, env)
-    ent_target = target_entropy(config, env)
+    hyper = loss_hyperparameters(config, env)
     optimizer_for = lambda params: make_optimizer_tree(config, params)  # noqa: E731
 
     def init(key: Array) -> LearnerState:
@@ -537,7 +561,7 @@ def make_mac(config: Config, env: Env) -> Algorithm:
     def update(learner: LearnerState, episodes: Episode, key: Array, t_env: Array):
         ep = time_major(episodes)
         loss_fn = lambda p: mac_losses(  # noqa: E731
-            nets, config, ent_target, p, learner.target_params["critic"], ep, key, t_env
+            nets, p, learner.target_params["critic"], ep, key, t_env, **hyper
         )
         return gradient_step(learner, loss_fn, optimizer_for(learner.params))
 

@@ -6,23 +6,41 @@ FOP anneals it linearly, or it is tuned towards a target entropy (``alpha_mode: 
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
 from envs.core import Env
 from ignt_jax.config import Config
-from ignt_jax.nn.schedules import linear_schedule
+from ignt_jax.nn.schedules import LinearSchedule
 
 Array = jax.Array
 
 
-def temperature(config: Config, params: dict, t_env: Array) -> Array:
-    """α: FOP's annealing (0.5 -> 0.05 by default) or ``exp(log_alpha)`` when tuned."""
-    if config.alpha_mode == "auto":
-        return jnp.exp(params["log_alpha"])
-    return linear_schedule(
-        config.alpha_start, config.alpha_finish, config.alpha_anneal_steps, t_env
-    )
+class Temperature(NamedTuple):
+    """How α is set: tuned (``alpha_mode: auto``, ``α = exp(log_alpha)`` trained towards the
+    target entropy) or annealed (``α = anneal(t_env)``, FOP's 0.5 -> 0.05 by default)."""
+
+    tuned: bool
+    anneal: LinearSchedule
+
+    @classmethod
+    def of(cls, config: Config) -> Temperature:
+        """The config's temperature (read once, where an algorithm is built)."""
+        return cls(
+            tuned=config.alpha_mode == "auto",
+            anneal=LinearSchedule(
+                config.alpha_start, config.alpha_finish, config.alpha_anneal_steps
+            ),
+        )
+
+
+def temperature(schedule: Temperature, log_alpha: Array, t_env: Array) -> Array:
+    """α at ``t_env``: ``exp(log_alpha)`` when tuned, else the annealing schedule's value."""
+    if schedule.tuned:
+        return jnp.exp(log_alpha)
+    return schedule.anneal(t_env)
 
 
 def target_entropy(config: Config, env: Env) -> float:

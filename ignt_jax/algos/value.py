@@ -6,7 +6,7 @@ the target networks evaluate it), optionally TD(λ); targets refresh by hard cop
 
 * VDN / QMIX: ``Q_tot = mixer(Q_i(τ_i, u_i), s)``, loss = masked MSE to the target.
 * QTRAN-base: joint networks ``Q_jt(s, h, u)`` and ``V(s)`` over the agents' hidden states and
-  one-hot actions; loss ``L_td + 1·L_opt + 0.1·L_nopt`` (:func:`ignt_jax.nn.mixers.qtran_losses`).
+  one-hot actions; loss ``L_td + 1·L_opt + 0.1·L_nopt`` (:func:`ignt_jax.nn.losses.qtran_losses`).
 """
 
 from __future__ import annotations
@@ -25,11 +25,11 @@ from ignt_jax.algos.common import (
     zero_hidden,
 )
 from ignt_jax.algos.episode import Episode, time_major
-from ignt_jax.algos.mixing import make_joint_mixer
+from ignt_jax.algos.mixing import JointMixer, make_joint_mixer
 from ignt_jax.config import Config, ConfigError
 from ignt_jax.nn.losses import masked_mean, qtran_losses
 from ignt_jax.nn.networks import RecurrentAgent, agent_inputs, masked_logits, unroll
-from ignt_jax.nn.schedules import linear_schedule
+from ignt_jax.nn.schedules import LinearSchedule
 from ignt_jax.nn.targets import td_lambda_targets
 
 Array = jax.Array
@@ -47,14 +47,21 @@ def epsilon_greedy(key: Array, q: Array, avail: Array, epsilon: Array) -> Array:
 
 def value_loss(
     agent: RecurrentAgent,
-    mixer,
-    config: Config,
+    mixer: JointMixer,
     n_actions: int,
     params: dict,
     target_params: dict,
     ep: Episode,
+    *,
+    gamma: float,
+    td_lambda: float,
+    qtran_opt_coef: float,
+    qtran_nopt_coef: float,
 ) -> tuple[Array, dict[str, Array]]:
-    """The TD loss of VDN / QMIX / QTRAN on time-major episodes ``ep`` (leaves ``[T(+1), B, ...]``)."""
+    """The TD loss of VDN / QMIX / QTRAN on time-major episodes ``ep`` (leaves ``[T(+1), B, ...]``).
+
+    The mixer's ``kind`` picks the loss (QTRAN's three terms, weighted by the two coefficients,
+    or the masked MSE); ``gamma`` and ``td_lambda`` make the targets."""
     B = ep.reward.shape[1]
     n, hdim = ep.obs.shape[-2], agent.hidden_dim
     inputs = episode_inputs(ep)
@@ -73,15 +80,13 @@ def value_loss(
         target_params["mixer"], target_chosen, ep.state[1:], target_hidden[1:], next_actions
     )
     targets = jax.lax.stop_gradient(
-        td_lambda_targets(
-            ep.reward, ep.terminated, ep.mask, next_q_tot, config.gamma, config.td_lambda
-        )
+        td_lambda_targets(ep.reward, ep.terminated, ep.mask, next_q_tot, gamma, td_lambda)
     )
     metrics = {
         "td_error_abs": masked_mean(jnp.abs(q_tot - targets), mask),
         "q_taken": masked_mean(q_tot, mask),
     }
-    if config.mixer != "qtran":
+    if mixer.kind != "qtran":
         loss = masked_mean((q_tot - targets) ** 2, mask)
         return loss, metrics | {"loss": loss}
     greedy = jnp.argmax(masked_logits(qs[:-1], ep.avail[:-1]), axis=-1)
@@ -94,8 +99,8 @@ def value_loss(
         sum_q_opt=jnp.sum(gather_actions(qs[:-1], greedy), axis=-1),
         td_target=targets,
         mask=mask,
-        opt_coef=config.qtran_opt_coef,
-        nopt_coef=config.qtran_nopt_coef,
+        opt_coef=qtran_opt_coef,
+        nopt_coef=qtran_nopt_coef,
     )
     metrics |= {
         "qtran_td": parts["td"],
@@ -104,6 +109,16 @@ def value_loss(
         "qtran_gap": masked_mean(jnp.abs(q_tot - jnp.sum(chosen, axis=-1)), mask),
     }
     return parts["loss"], metrics | {"loss": parts["loss"]}
+
+
+def loss_hyperparameters(config: Config) -> dict:
+    """:func:`value_loss`' keyword arguments from ``config``."""
+    return {
+        "gamma": config.gamma,
+        "td_lambda": config.td_lambda,
+        "qtran_opt_coef": config.qtran_opt_coef,
+        "qtran_nopt_coef": config.qtran_nopt_coef,
+    }
 
 
 def make_value(config: Config, env: Env) -> Algorithm:
@@ -117,6 +132,10 @@ def make_value(config: Config, env: Env) -> Algorithm:
     agent = RecurrentAgent(config.hidden_dim, n_actions)
     mixer = make_joint_mixer(config, n)
     optimizer = make_optimizer(config, config.lr)
+    epsilon_at = LinearSchedule(
+        config.epsilon_start, config.epsilon_finish, config.epsilon_anneal_steps
+    )
+    hyper = loss_hyperparameters(config)
 
     def init(key: Array) -> LearnerState:
         key_agent, key_mixer, key_torch = jax.random.split(key, 3)
@@ -137,18 +156,14 @@ def make_value(config: Config, env: Env) -> Algorithm:
 
     def act(params, hidden, obs, last_action, avail, key, t_env, explore):
         hidden, q = agent.apply(params["agent"], hidden, agent_inputs(obs, last_action))
-        epsilon = 0.0
-        if explore:
-            epsilon = linear_schedule(
-                config.epsilon_start, config.epsilon_finish, config.epsilon_anneal_steps, t_env
-            )
+        epsilon = epsilon_at(t_env) if explore else 0.0
         return epsilon_greedy(key, q, avail, epsilon), hidden
 
     def update(learner: LearnerState, episodes: Episode, key: Array, t_env: Array):
         del key, t_env
         ep = time_major(episodes)
         loss_fn = lambda p: value_loss(  # noqa: E731
-            agent, mixer, config, n_actions, p, learner.target_params, ep
+            agent, mixer, n_actions, p, learner.target_params, ep, **hyper
         )
         return gradient_step(learner, loss_fn, optimizer)
 
