@@ -164,7 +164,7 @@ def test_smac_frames_show_teams_bars_deaths_and_attacks():
 
 
 def test_a_smac_episode_gif_from_a_saved_policy(tmp_path):
-    from ignt_jax.algos.registry import make_algorithm
+    from ignt_jax.algos import make_algorithm
     from ignt_jax.episode_gif import check_renderable, write_episode_gif
 
     config = Config(algo="vdn", env="smac:3s_vs_5z", hidden_dim=8)
