@@ -125,7 +125,11 @@ def main() -> None:
     out = {}
     for algo in args.algos.split(","):
         seeds = final_joint_actions(
-            algo, args.seeds, execute=args.execute, total_steps=args.total_steps
+            algo,
+            args.seeds,
+            execute=args.execute,
+            total_steps=args.total_steps,
+            actor_estimator=args.actor_estimator,
         )
         out[algo] = {"critic_r2": critic_r2(algo), "seeds": seeds}
         print(json.dumps({algo: out[algo]}), flush=True)

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ignt_jax.config import PRESETS, default_preset, preset
+from ignt_jax.config import ACTOR_ESTIMATORS, PRESETS, default_preset, preset
 from ignt_jax.train import run
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -321,6 +321,11 @@ def game_parser(exp: Experiment, description: str) -> argparse.ArgumentParser:
     p.add_argument("--algos", default=",".join(exp.algos), help="comma-separated")
     p.add_argument("--seeds", type=int, default=exp.overrides["seeds"])
     p.add_argument("--total-steps", type=int, help=f"default: {exp.budget}")
+    p.add_argument(
+        "--actor-estimator",
+        choices=ACTOR_ESTIMATORS,
+        help="the IGNT-MAC actors' gradient estimator (default: the preset's)",
+    )
     p.add_argument("--out", help="also write the JSON here")
     return p
 

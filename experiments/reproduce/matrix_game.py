@@ -54,7 +54,9 @@ def main() -> None:
     args = parser.parse_args()
     out = {}
     for algo in args.algos.split(","):
-        payoffs = greedy_payoffs(algo, args.seeds, total_steps=args.total_steps)
+        payoffs = greedy_payoffs(
+            algo, args.seeds, total_steps=args.total_steps, actor_estimator=args.actor_estimator
+        )
         row = {"greedy_payoff_per_seed": payoffs}
         if Config(algo=algo).family == "mac":
             row["critic_fit_max_abs_error"] = critic_fit_error(algo)
