@@ -289,6 +289,11 @@ def _describe(x: Any) -> str:
     return "None" if x is None else f"{x.dtype}{list(x.shape)}"
 
 
+def impl_shape(key: jax.Array) -> tuple[int, ...]:
+    """The trailing shape of a typed key array's raw data (``(2,)`` for threefry)."""
+    return jax.eval_shape(jax.random.key_data, key).shape[key.ndim :]
+
+
 def restore_checkpoint(path: str | os.PathLike[str], target_tree: PyTree) -> PyTree:
     """Load the checkpoint at ``path`` into the structure of ``target_tree``.
 
@@ -296,7 +301,8 @@ def restore_checkpoint(path: str | os.PathLike[str], target_tree: PyTree) -> PyT
     The saved tree must have the same leaf paths, dtypes and shapes as ``target_tree`` and the
     same leaves must be typed PRNG keys (of the same implementation); otherwise a ValueError
     names the first offending leaf path. Leaves come back as the target's kind: jax arrays
-    (placed like the target leaf), numpy arrays or Python scalars.
+    (placed like the target leaf), numpy arrays or Python scalars; a ``ShapeDtypeStruct``
+    target leaf (shape and dtype only) comes back as a host numpy array.
     """
     path = Path(path)
     payload = read_verified(path)
@@ -329,11 +335,14 @@ def restore_checkpoint(path: str | os.PathLike[str], target_tree: PyTree) -> PyT
                 raise CheckpointError(
                     f"{where}: key impl {saved_typed[leaf_path]} != target {impl}"
                 )
-            t_arr = np.asarray(jax.random.key_data(t))
+            t_arr = jax.ShapeDtypeStruct(t.shape + impl_shape(t), np.uint32)
+        elif isinstance(t, (jax.Array, jax.ShapeDtypeStruct)):
+            t_arr = t  # compared by shape and dtype: no host copy of a large leaf
         else:
             t_arr = _leaf_to_numpy(leaf_path, t)
         if (t_arr is None) != (s is None) or (
-            t_arr is not None and (t_arr.dtype != s.dtype or t_arr.shape != s.shape)
+            t_arr is not None
+            and (np.dtype(t_arr.dtype) != s.dtype or tuple(t_arr.shape) != s.shape)
         ):
             raise CheckpointError(
                 f"{where}: checkpoint has {_describe(s)}, target {_describe(t_arr)}"
@@ -341,6 +350,8 @@ def restore_checkpoint(path: str | os.PathLike[str], target_tree: PyTree) -> PyT
         if typed:
             key = jax.random.wrap_key_data(s, impl=saved_typed[leaf_path])
             return jax.device_put(key, t.sharding)
+        if isinstance(t, jax.ShapeDtypeStruct):
+            return s  # on the host: the caller places it
         if isinstance(t, jax.Array):
             return jax.device_put(s, t.sharding)
         if t is None or isinstance(t, np.ndarray):

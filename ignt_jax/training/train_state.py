@@ -13,6 +13,7 @@ verification or belongs to another configuration, moving each bad one aside as
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -56,13 +57,22 @@ def restore_train_state(path: str | os.PathLike[str], target: TrainCarry) -> Tra
         raise CheckpointError(
             f"checkpoint {Path(path).name}: buffer_filled {filled!r} is not in [0, {capacity}]"
         )
-    restored = restore_checkpoint(path, _with_buffer_slots(target, filled))
-    data = jax.tree.map(
-        lambda full, part: full.at[:, :filled].set(part),
+    # The buffer's saved slots are read to the host and written into the target's (donated)
+    # buffer in place: a resume holds the replay about once, not three times over.
+    slots = jax.tree.map(
+        lambda x: jax.ShapeDtypeStruct((x.shape[0], filled, *x.shape[2:]), x.dtype),
         target.buffer.data,
-        restored.buffer.data,
     )
+    template = target.replace(buffer=target.buffer.replace(data=slots))
+    restored = restore_checkpoint(path, template)
+    data = _fill_slots(target.buffer.data, restored.buffer.data)
     return restored.replace(buffer=restored.buffer.replace(data=data))
+
+
+@functools.partial(jax.jit, donate_argnums=0)
+def _fill_slots(full, part):
+    """``full`` with its first slots (axis 1) replaced by ``part``, updated in place."""
+    return jax.tree.map(lambda f, p: f.at[:, : p.shape[1]].set(p), full, part)
 
 
 class Restored(NamedTuple):
