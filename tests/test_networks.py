@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ignt_jax.nn.networks import RecurrentAgent, unroll
+from ignt_jax.nn.networks import RecurrentAgent, agent_step, unroll
 
 T, B, N, IN, H, OUT = 7, 3, 2, 5, 8, 4
 
@@ -41,6 +41,23 @@ def test_unroll_matches_the_flax_cell(case):
     assert out.shape == (T, B, N, OUT) and hid.shape == (T, B, N, H)
     np.testing.assert_allclose(out, ref_out, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(hid, ref_hid, rtol=1e-5, atol=1e-6)
+
+
+def test_the_acting_step_is_the_flax_cell_and_continues_the_unroll(case):
+    """Acting (``agent_step``) and learning (``unroll``) are one forward pass: a step equals
+    ``module.apply`` on any leading axes, and stepping through an episode gives the unroll's
+    outputs and hidden states."""
+    module, params, inputs, h0, _ = case
+    h, out = agent_step(module, params, h0[0], inputs[0, 0])  # leading axes [N] only
+    ref_h, ref_out = module.apply(params, h0[0], inputs[0, 0])
+    np.testing.assert_allclose(out, ref_out, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(h, ref_h, rtol=1e-5, atol=1e-6)
+    outs, hids = unroll(module, params, inputs, h0)
+    h = h0
+    for t in range(T):
+        h, out = agent_step(module, params, h, inputs[t])
+        np.testing.assert_allclose(out, outs[t], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(h, hids[t], rtol=1e-5, atol=1e-6)
 
 
 def test_unroll_gradients_match_autodiff(case):

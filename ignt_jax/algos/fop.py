@@ -48,11 +48,11 @@ from ignt_jax.algos.common import (
     zero_hidden,
 )
 from ignt_jax.algos.episode import Episode, time_major
-from ignt_jax.algos.soft import Temperature, target_entropy, temperature
+from ignt_jax.algos.soft import Temperature, soft_hyperparameters, temperature
 from ignt_jax.config import Config, ConfigError
 from ignt_jax.nn.losses import critics_td_loss, masked_mean
 from ignt_jax.nn.mixers import FOPMixer, soft_value
-from ignt_jax.nn.networks import RecurrentAgent, agent_inputs, masked_logits, unroll
+from ignt_jax.nn.networks import RecurrentAgent, agent_inputs, agent_step, masked_logits, unroll
 from ignt_jax.nn.schedules import LinearSchedule
 from ignt_jax.nn.targets import td_lambda_targets
 
@@ -163,7 +163,8 @@ def make_fop_act(nets: FOPNets, epsilon: LinearSchedule):
     action (``action_selectors.py`` lines 51-52, ``test_greedy``)."""
 
     def act(params, hidden, obs, last_action, avail, key, t_env, explore: bool):
-        hidden, logits = nets.actor.apply(params["actor"], hidden, agent_inputs(obs, last_action))
+        x = agent_inputs(obs, last_action)
+        hidden, logits = agent_step(nets.actor, params["actor"], hidden, x)
         if explore:
             log_p = acting_log_probs(logits, avail, epsilon(t_env))
             actions = jax.random.categorical(key, log_p, axis=-1)
@@ -417,15 +418,9 @@ def fop_update(
 
 
 def update_hyperparameters(config: Config, env: Env) -> dict:
-    """:func:`fop_update`'s keyword arguments from ``config`` (and the env's action space, for
-    the target entropy)."""
-    return {
-        "gamma": config.gamma,
-        "td_lambda": config.td_lambda,
-        "alpha_schedule": Temperature.of(config),
-        "epsilon": exploration(config),
-        "ent_target": target_entropy(config, env),
-    }
+    """:func:`fop_update`'s keyword arguments from ``config``: the soft actor-critics' and ε's
+    schedule."""
+    return soft_hyperparameters(config, env) | {"epsilon": exploration(config)}
 
 
 def make_fop(config: Config, env: Env) -> Algorithm:

@@ -45,7 +45,7 @@ from ignt_jax.algos.common import (
 )
 from ignt_jax.algos.episode import Episode, action_input_dim, time_major
 from ignt_jax.algos.mixing import JointMixer, make_joint_mixer
-from ignt_jax.algos.soft import Temperature, target_entropy, temperature
+from ignt_jax.algos.soft import Temperature, soft_hyperparameters, temperature
 from ignt_jax.config import Config, ConfigError
 from ignt_jax.nn.losses import critics_td_loss, masked_mean, qtran_losses
 from ignt_jax.nn.mixers import soft_value
@@ -53,6 +53,7 @@ from ignt_jax.nn.networks import (
     RecurrentAgent,
     Utility,
     agent_inputs,
+    agent_step,
     categorical_log_probs,
     masked_logits,
     split_gaussian_head,
@@ -266,7 +267,9 @@ def make_actor_act(nets: MACNets):
 
     def act(params, hidden, obs, last_action, avail, key, t_env, explore: bool):
         del t_env
-        hidden, out = nets.actor.apply(params["actor"], hidden, agent_inputs(obs, last_action))
+        hidden, out = agent_step(
+            nets.actor, params["actor"], hidden, agent_inputs(obs, last_action)
+        )
         if explore:
             actions, _, _ = policy_sample(nets, key, out, avail)
         else:
@@ -516,13 +519,9 @@ def mac_losses(
 
 
 def loss_hyperparameters(config: Config, env: Env) -> dict:
-    """:func:`mac_losses`' keyword arguments from ``config`` (and the env's action space, for
-    the target entropy)."""
-    return {
-        "gamma": config.gamma,
-        "td_lambda": config.td_lambda,
-        "alpha_schedule": Temperature.of(config),
-        "ent_target": target_entropy(config, env),
+    """:func:`mac_losses`' keyword arguments from ``config``: the soft actor-critics', the
+    discrete actors' estimator and QTRAN's coefficients."""
+    return soft_hyperparameters(config, env) | {
         "actor_estimator": config.actor_estimator,
         "qtran_opt_coef": config.qtran_opt_coef,
         "qtran_nopt_coef": config.qtran_nopt_coef,

@@ -48,3 +48,15 @@ def target_entropy(config: Config, env: Env) -> float:
     if env.discrete:
         return config.target_entropy_scale * float(jnp.log(env.n_actions))
     return -float(env.action_dim)
+
+
+def soft_hyperparameters(config: Config, env: Env) -> dict:
+    """The loss arguments both soft actor-critics take, from ``config`` (and the env's action
+    space, for the target entropy): ``gamma``, ``td_lambda``, ``alpha_schedule``,
+    ``ent_target``."""
+    return {
+        "gamma": config.gamma,
+        "td_lambda": config.td_lambda,
+        "alpha_schedule": Temperature.of(config),
+        "ent_target": target_entropy(config, env),
+    }

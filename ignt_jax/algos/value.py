@@ -28,7 +28,7 @@ from ignt_jax.algos.episode import Episode, time_major
 from ignt_jax.algos.mixing import JointMixer, make_joint_mixer
 from ignt_jax.config import Config, ConfigError
 from ignt_jax.nn.losses import masked_mean, qtran_losses
-from ignt_jax.nn.networks import RecurrentAgent, agent_inputs, masked_logits, unroll
+from ignt_jax.nn.networks import RecurrentAgent, agent_inputs, agent_step, masked_logits, unroll
 from ignt_jax.nn.schedules import LinearSchedule
 from ignt_jax.nn.targets import td_lambda_targets
 
@@ -155,7 +155,7 @@ def make_value(config: Config, env: Env) -> Algorithm:
         return LearnerState(params=params, target_params=params, opt_state=optimizer.init(params))
 
     def act(params, hidden, obs, last_action, avail, key, t_env, explore):
-        hidden, q = agent.apply(params["agent"], hidden, agent_inputs(obs, last_action))
+        hidden, q = agent_step(agent, params["agent"], hidden, agent_inputs(obs, last_action))
         epsilon = epsilon_at(t_env) if explore else 0.0
         return epsilon_greedy(key, q, avail, epsilon), hidden
 

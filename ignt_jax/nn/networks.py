@@ -17,7 +17,13 @@ Array = jax.Array
 
 
 class RecurrentAgent(nn.Module):
-    """Dense -> ReLU -> GRU -> Dense, one step: ``(h [..., H], x [..., in]) -> (h', out)``."""
+    """Dense -> ReLU -> GRU -> Dense, one step: ``(h [..., H], x [..., in]) -> (h', out)``.
+
+    The module defines the parameters (``init``) and the reference semantics; acting and
+    learning both run the agent through :func:`unroll` (:func:`agent_step` is its one-step
+    form), one forward pass reading this module's parameters (``tests/test_networks.py``
+    checks it against ``apply``).
+    """
 
     hidden_dim: int
     out_dim: int
@@ -109,6 +115,14 @@ def unroll(module: RecurrentAgent, params, inputs: Array, h0: Array) -> tuple[Ar
         outputs.reshape(steps, *lead, module.out_dim),
         hiddens.reshape(steps, *lead, module.hidden_dim),
     )
+
+
+def agent_step(module: RecurrentAgent, params, h: Array, x: Array) -> tuple[Array, Array]:
+    """One acting step, ``(h [..., H], x [..., in]) -> (h', out [..., out])``: :func:`unroll`
+    over a single step, so that acting and learning share one forward pass (the numbers are
+    ``module.apply(params, h, x)``'s)."""
+    outputs, hiddens = unroll(module, params, x[None], h)
+    return hiddens[0], outputs[0]
 
 
 def masked_logits(logits: Array, avail: Array) -> Array:
