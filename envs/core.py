@@ -270,3 +270,10 @@ class AutoReset:
         state_out = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, next_state)
         obs_out = jnp.where(done, reset_obs, obs)
         return obs_out, state_out, reward, done, info
+
+
+def others_index(n: int) -> np.ndarray:
+    """``[n, n-1]`` static indices: row ``i`` lists every ``j != i`` in increasing order (each
+    agent's view of the others, in MPE's and SMAC's observations)."""
+    rows = [[j for j in range(n) if j != i] for i in range(n)]
+    return np.array(rows, dtype=np.int32).reshape(n, max(n - 1, 0))

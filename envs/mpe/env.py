@@ -78,13 +78,6 @@ def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
 
 
 # ----- small array helpers ---------------------------------------------------------------
-def others_index(n: int) -> np.ndarray:
-    """``[n, n-1]`` static indices: row ``i`` lists every ``j != i`` in increasing order."""
-    return np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=np.int32).reshape(
-        n, max(n - 1, 0)
-    )
-
-
 def rel(targets: jax.Array, origins: jax.Array) -> jax.Array:
     """``targets [K, 2]`` relative to each of ``origins [M, 2]``: ``[M, K * 2]``."""
     return (targets[None, :, :] - origins[:, None, :]).reshape(origins.shape[0], -1)

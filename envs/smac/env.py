@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from envs.core import Box, Discrete, Env
+from envs.core import Box, Discrete, Env, others_index
 from envs.smac import simulation as S
 from envs.smac import units as U
 from envs.smac import world as W
@@ -87,7 +87,7 @@ class SMAC(Env):
         point = spec.attack_point if spec.attack_point is not None else spec.ally_point
         self.start_dest = np.where(ro.is_ally[:, None], self.start_pos, np.asarray(point))
         n = self.num_agents
-        self.others = np.array([[j for j in range(n) if j != i] for i in range(n)], np.int32)
+        self.others = others_index(n)
 
     # ----- sizes and spaces --------------------------------------------------------------
     @property

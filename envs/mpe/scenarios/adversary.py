@@ -12,7 +12,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from envs.mpe.env import MPEEnv, MPEState, check_int, flat, others_index, rel
+from envs.core import others_index
+from envs.mpe.env import MPEEnv, MPEState, check_int, flat, rel
 from envs.mpe.physics import make_world_spec
 
 

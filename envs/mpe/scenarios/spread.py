@@ -13,6 +13,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from envs.core import others_index
 from envs.mpe.env import (
     MPEEnv,
     MPEState,
@@ -20,7 +21,6 @@ from envs.mpe.env import (
     check_ratio,
     distances,
     flat,
-    others_index,
     rel,
 )
 from envs.mpe.physics import make_world_spec

@@ -16,7 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.mpe.env import MPEEnv, MPEState, check_int, distances, flat, others_index, rel
+from envs.core import others_index
+from envs.mpe.env import MPEEnv, MPEState, check_int, distances, flat, rel
 from envs.mpe.physics import make_world_spec
 
 
