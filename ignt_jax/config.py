@@ -393,6 +393,11 @@ PYMARL_ALGS = {
 _FOP_TEMPERATURE = {
     k: PYMARL_ALGS["fop"][k] for k in ("alpha_start", "alpha_finish", "alpha_anneal_steps")
 }
+# ... and the paper's own actor gradient, Eq. 16's single-sample score function: the exact
+# expectation (Eq. 15) evaluates every agent's every alternative, which makes X+IGNT several
+# times slower than X on SMAC maps (experiments/bench/README.md), and learned no better on the
+# matrix game (experiments/RESULTS.md).
+_PAPER_ACTORS = _FOP_TEMPERATURE | {"actor_estimator": "sample"}
 
 # Settings measured to learn on MPE's 25-step episodes at short budgets (the default CLI run):
 # Adam at 1e-3, 4 updates per iteration, a small temperature (MPE's per-step rewards are about
@@ -435,13 +440,13 @@ PRESETS = ("pymarl", "pymarl-parallel", "mpe", "matrix", "differential")
 
 def pymarl_values(algo: str, parallel: bool = False) -> dict[str, Any]:
     """PyMARL's composition for ``algo`` on SMAC: default.yaml, sc2.yaml, then the algorithm's
-    yaml (X_ignt / X_mac: X's, then FOP's temperature). ``parallel``: PyMARL's parallel runner
+    yaml (X_ignt / X_mac: X's, then FOP's temperature and the paper's Eq. 16 actors). ``parallel``: PyMARL's parallel runner
     (``batch_size_run: 8``, ``src/runners/parallel_runner.py``), one gradient step per 8
     collected episodes."""
     algo_spec = spec(algo)
     values = PYMARL_DEFAULT | PYMARL_SC2 | PYMARL_ALGS[algo_spec.mixer]
     if algo_spec.family == "mac":
-        values |= _FOP_TEMPERATURE
+        values |= _PAPER_ACTORS
     if parallel:
         values |= {"n_envs": 8, "updates_per_iteration": 1}
     return values

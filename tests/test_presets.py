@@ -100,6 +100,16 @@ def test_fop_temperature_is_the_releases_schedule():
             assert ours == pytest.approx(max(0.05, 0.5 - t / 2e5), abs=1e-6), (algo, t)
 
 
+def test_the_smac_presets_train_ignt_mac_actors_with_the_papers_eq16():
+    """The paper's actors follow Eq. 16 (one joint sample, the score function); the exact
+    expectation stays one override away, and the other presets keep Config's default."""
+    for name in ("pymarl", "pymarl-parallel"):
+        for algo in ("vdn_ignt", "qmix_mac", "fop_ignt"):
+            assert preset(name, algo=algo).actor_estimator == "sample"
+        assert preset(name, algo="vdn_ignt", actor_estimator="exact").actor_estimator == "exact"
+    assert preset("mpe", algo="vdn_ignt").actor_estimator == Config().actor_estimator == "exact"
+
+
 def test_presets_validate_override_and_name_their_errors():
     assert preset("mpe", algo="qmix", lr=3e-4).lr == 3e-4  # overrides win
     assert preset("matrix", algo="qtran").env == "games:matrix"
