@@ -38,6 +38,7 @@ import jax
 import numpy as np
 
 import envs
+from ignt_jax.algos.mac import transform_width
 from ignt_jax.config import (
     ALGOS,
     CHOICES,
@@ -274,13 +275,26 @@ class _Session:
         )
         self.say(f"run directory: {self.out.resolve()}")
 
+    def same_width(self, saved: dict[str, Any]) -> tuple[str, ...]:
+        """``("transform_hidden",)`` when the saved run's transform width resolves to this
+        config's (a run saved with 64 before the default became 0, "the width the input
+        sets", resumes where that is 64); else ``()``."""
+        if self.config.family != "mac" or not isinstance(saved.get("transform_hidden"), int):
+            return ()
+        env = envs.make(self.config.env, **self.config.env_params)
+        then = self.config.replace(transform_hidden=saved["transform_hidden"])
+        same = transform_width(then, env) == transform_width(self.config, env)
+        return ("transform_hidden",) if same else ()
+
     def resume_from(self, ckpt_dir: Path, carry, sharding, writer: MetricsWriter):
         """``carry`` restored from the newest valid checkpoint (bad ones named and moved
         aside), the metrics files cut back (and rebuilt) to it; a directory without a
         checkpoint starts again from step 0."""
 
         def differences(saved: dict[str, Any]) -> list[str]:
-            return config_differences(saved, self.config, ignore=BUDGET_FIELDS)
+            return config_differences(
+                saved, self.config, ignore=BUDGET_FIELDS + self.same_width(saved)
+            )
 
         try:
             restored = restore_latest(ckpt_dir, carry, differences)

@@ -256,3 +256,15 @@ def test_cli_run_trains_to_the_real_step_budget(tmp_path):
     # Resuming a finished run does nothing more.
     run(config, tmp_path / "r", resume=True, quiet=True)
     assert len(read_rows(tmp_path / "r")) == 8
+
+
+def test_resume_accepts_a_transform_width_that_resolves_the_same(tmp_path):
+    """A run saved with ``transform_hidden`` 64 (the default before 0, "the width the input
+    sets") resumes under 0 where that width is also 64, and is refused where it is not."""
+    config = Config(algo="vdn_ignt", **{**TINY, "transform_hidden": 64})
+    out = tmp_path / "r"
+    run(config, out, quiet=True, stop_after=1)
+    with pytest.raises(ConfigError, match=r"transform_hidden: 64 -> 32"):
+        run(config.replace(transform_hidden=32), out, resume=True, quiet=True)
+    run(config.replace(transform_hidden=0), out, resume=True, quiet=True)  # 2 agents: 64
+    assert [r["chunk"] for r in read_rows(out)] == ["0", "1", "2"]

@@ -92,6 +92,13 @@ class JointValue:
     log_det: Array  # [...] of F
 
 
+def transform_width(config: Config, env: Env) -> int:
+    """The width of the transform's ``g_i``/``h_i``: ``transform_hidden``, or for 0 the
+    narrowest power of two wider than their input (:func:`default_hidden`)."""
+    cond = env.state_dim if config.transform_condition_on_state else 0
+    return config.transform_hidden or default_hidden(env.num_agents, action_input_dim(env), cond)
+
+
 def make_nets(config: Config, env: Env) -> MACNets:
     n, width = env.num_agents, action_input_dim(env)
     actor_out = env.n_actions if env.discrete else 2 * env.action_dim
@@ -114,10 +121,7 @@ def make_nets(config: Config, env: Env) -> MACNets:
             n_agents=n,
             action_dim=width,
             passes=config.transform_passes,
-            hidden=config.transform_hidden
-            or default_hidden(
-                n, width, env.state_dim if config.transform_condition_on_state else 0
-            ),
+            hidden=transform_width(config, env),
             order=config.transform_order,
             identity=config.transform_kind == "identity",
         ),
