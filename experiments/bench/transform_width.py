@@ -1,0 +1,71 @@
+"""What the transform costs: X, X_ignt at the default width and at ``--narrow``, and X_mac (the
+same actor-critic with the identity transform), compiled in one child process and their chunks
+timed in turn (``ignt_speed``'s worker). Prints JSON: each variant's env-steps/s per round and
+the median over rounds of its rate over X's in the same round.
+
+    python experiments/bench/transform_width.py --env smac:8m --algo vdn
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+if __name__ == "__main__" and not __package__:
+    sys.path[0] = str(Path(__file__).resolve().parents[2])  # see experiments/__init__.py
+
+import argparse
+import json
+import statistics
+
+from experiments.bench.ignt_speed import fields_for, run_worker
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--env", default="smac:8m")
+    p.add_argument("--algo", default="vdn", help="X: vdn, qmix, qtran or fop")
+    p.add_argument("--preset", default="pymarl")
+    p.add_argument("--narrow", type=int, default=64, help="the narrower transform width")
+    p.add_argument("--estimator", default="sample", help="X_ignt's and X_mac's actor_estimator")
+    p.add_argument("--chunk-iterations", type=int, default=1)
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--warmup", type=int, default=4, help="chunks before timing (fill the replay)")
+    p.add_argument("--buffer-size", type=int, default=500)
+    p.add_argument("--timeout", type=float, default=3000.0)
+    args = p.parse_args(argv)
+
+    def fields(algo: str, **over) -> dict:
+        return fields_for(
+            args.preset, algo, args.env, args.chunk_iterations, buffer_size=args.buffer_size, **over
+        )
+
+    x, est = args.algo, {"actor_estimator": args.estimator}
+    variants = {
+        x: fields(x),
+        f"{x}_ignt": fields(f"{x}_ignt", **est),
+        f"{x}_ignt:width{args.narrow}": fields(f"{x}_ignt", transform_hidden=args.narrow, **est),
+        f"{x}_mac": fields(f"{x}_mac", **est),
+    }
+    result = run_worker(
+        {"variants": variants, "rounds": args.rounds, "warmup": args.warmup}, args.timeout
+    )
+    if "error" in result:
+        print(json.dumps(result))
+        return 1
+    base = result[x]["rates"]
+    report = {
+        name: {
+            "steps_per_s": [round(r, 1) for r in run["rates"]],
+            "ratio": round(statistics.median(a / b for a, b in zip(run["rates"], base)), 3),
+            "compile_s": run["compile_s"],
+        }
+        for name, run in result.items()
+        if isinstance(run, dict) and "rates" in run
+    }
+    print(json.dumps({"env": args.env, "preset": args.preset, "variants": report}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
