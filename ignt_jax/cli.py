@@ -231,17 +231,17 @@ class _Session:
         carry = allocating(lambda: shard_seeds(init_fn(keys), sharding), estimated)
         writer = MetricsWriter(out, step_key="chunk")
         if self.resume:
-            carry = self.resume_from(out / "checkpoints", carry, sharding, writer)
+            carry = self.resume_from(out / "checkpoints", carry, sharding, writer, env)
+        has_win = env_has_win(env)
         if writer.columns is None:  # nothing logged yet: the untrained policy's level first
-            self.evaluate_untrained(env, carry, seeds, writer, sinks, chunk_fn)
-        return self.loop(chunk_fn, carry, plan, env, seeds, writer, sinks, estimated)
+            self.evaluate_untrained(env, has_win, carry, seeds, writer, sinks, chunk_fn)
+        return self.loop(chunk_fn, carry, plan, has_win, seeds, writer, sinks, estimated)
 
-    def evaluate_untrained(self, env, carry, seeds, writer, sinks, chunk_fn) -> None:
+    def evaluate_untrained(self, env, has_win, carry, seeds, writer, sinks, chunk_fn) -> None:
         """Chunk 0: the greedy evaluation at env step 0, its rows holding the columns of every
         later row (the training metrics empty)."""
         evaluation = jax.jit(vmap_seeds(make_untrained_evaluation(self.config, env)))
         metrics = jax.device_get(evaluation(carry))
-        has_win = env_has_win(env)
         columns = [*ROW_IDS, *(n for n in chunk_fn.out_info[1] if logged(n, has_win))]
         rows = [
             {c: row.get(c) for c in columns}  # None: written blank (CSV) and null (JSONL)
@@ -275,25 +275,24 @@ class _Session:
         )
         self.say(f"run directory: {self.out.resolve()}")
 
-    def same_width(self, saved: dict[str, Any]) -> tuple[str, ...]:
+    def same_width(self, saved: dict[str, Any], env) -> tuple[str, ...]:
         """``("transform_hidden",)`` when the saved run's transform width resolves to this
         config's (a run saved with 64 before the default became 0, "the width the input
         sets", resumes where that is 64); else ``()``."""
         if self.config.family != "mac" or not isinstance(saved.get("transform_hidden"), int):
             return ()
-        env = envs.make(self.config.env, **self.config.env_params)
         then = self.config.replace(transform_hidden=saved["transform_hidden"])
         same = transform_width(then, env) == transform_width(self.config, env)
         return ("transform_hidden",) if same else ()
 
-    def resume_from(self, ckpt_dir: Path, carry, sharding, writer: MetricsWriter):
+    def resume_from(self, ckpt_dir: Path, carry, sharding, writer: MetricsWriter, env):
         """``carry`` restored from the newest valid checkpoint (bad ones named and moved
         aside), the metrics files cut back (and rebuilt) to it; a directory without a
         checkpoint starts again from step 0."""
 
         def differences(saved: dict[str, Any]) -> list[str]:
             return config_differences(
-                saved, self.config, ignore=BUDGET_FIELDS + self.same_width(saved)
+                saved, self.config, ignore=BUDGET_FIELDS + self.same_width(saved, env)
             )
 
         try:
@@ -316,11 +315,10 @@ class _Session:
             self.say(f"note: {note}")
         return carry
 
-    def loop(self, chunk_fn, carry, plan, env, seeds, writer, sinks, estimated):
+    def loop(self, chunk_fn, carry, plan, has_win, seeds, writer, sinks, estimated):
         """Run the chunks, logging, checking and checkpointing each ``-> final carry`` (None
         when ``stop_after`` stopped it early)."""
         config, out = self.config, self.out
-        has_win = env_has_win(env)
         updates_before = np.asarray(jax.device_get(carry.updates))
         clock = _Clock(int(np.min(jax.device_get(carry.t_env))), config.total_steps)
         final = carry  # donated to the first chunk: only ``final`` is live after the loop
