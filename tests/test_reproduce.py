@@ -164,3 +164,15 @@ def test_smac_defaults_are_pymarls_full_budget():
 def test_an_unknown_task_is_refused():
     with pytest.raises(SystemExit, match="unknown task"):
         driver.plan_runs(driver.load_experiment("mpe"), tasks=["cooperative_nav"])
+
+
+def test_buffer_size_overrides_the_presets_replay_capacity_alone():
+    exp = driver.load_experiment("smac")
+    args = driver.build_parser(exp, "test").parse_args(
+        ["--tasks", "1c3s5z", "--algos", "qmix", "--buffer-size", "2500"]
+    )
+    (spec,) = driver.selected_runs(exp, args)
+    assert spec.config == preset(
+        "pymarl", algo="qmix", env="smac:1c3s5z", seeds=4, total_steps=2_050_000, buffer_size=2500
+    )
+    assert preset("pymarl", algo="qmix", env="smac:1c3s5z").buffer_size == 5000

@@ -302,6 +302,12 @@ def build_parser(exp: Experiment, description: str) -> argparse.ArgumentParser:
         f"{','.join(exp.default_tasks)})",
     )  # fmt: skip
     p.add_argument("--preset", choices=PRESETS, help="the preset of every run")
+    p.add_argument(
+        "--buffer-size",
+        type=int,
+        help="replay capacity in episodes (default: the preset's); for a machine whose memory "
+        "cannot hold the preset's buffer for every seed, and every report of such runs says so",
+    )
     p.add_argument("--out", default=f"runs/reproduce/{exp.name}", help="run directories")
     p.add_argument(
         "--results",
@@ -343,6 +349,7 @@ def selected_runs(exp: Experiment, args: argparse.Namespace) -> list[RunSpec]:
         algos=args.algos.split(",") if args.algos else None,
         preset_name=args.preset,
         seeds=args.seeds,
+        buffer_size=args.buffer_size,
         total_steps=None if args.total_steps is None else int(args.total_steps),
     )
 
