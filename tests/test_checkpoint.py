@@ -183,15 +183,76 @@ def test_unsupported_leaf_names_path(tmp_path):
 def test_sidecar_is_readable_json(tmp_path):
     path = save_checkpoint(tmp_path, 3, {"x": jnp.ones(2)}, {"config": {"lr": 1e-3}})
     sidecar = json.loads(path.with_suffix(".json").read_text())
-    body = serialization.msgpack_restore(path.read_bytes())["body"]
+    raw = path.read_bytes()
+    # Format 3: magic, the leaves' blobs, the msgpack header, its length, then the sha256 of
+    # everything before it.
+    assert raw.startswith(b"IGNTCKP3")
+    assert raw[-32:] == hashlib.sha256(raw[:-32]).digest()
     assert sidecar == {
-        "format": 2,
+        "format": 3,
         "step": 3,
-        "sha256": hashlib.sha256(body).hexdigest(),
+        "sha256": hashlib.sha256(raw[:-32]).hexdigest(),
         "compression": "zlib",
         "metadata": {"config": {"lr": 1e-3}},
     }
-    assert serialization.msgpack_restore(zlib.decompress(body))["state"]["x"].tolist() == [1, 1]
+    n = int.from_bytes(raw[-40:-32], "little")
+    header = serialization.msgpack_restore(raw[-40 - n : -40])
+    dtype, shape, offset, length = header["leaves"]["x"]
+    assert (dtype, shape, header["step"]) == ("float32", [2], 3)
+    x = np.frombuffer(zlib.decompress(raw[offset : offset + length]), np.float32)
+    assert x.tolist() == [1.0, 1.0]
+
+
+def test_format_2_checkpoints_still_load(tmp_path):
+    """The previous format: one msgpack map whose body is the zlib'd msgpack of the state."""
+    tree = {"w": np.arange(3.0), "k": None}
+    body = zlib.compress(serialization.msgpack_serialize({"typed_keys": {}, "state": tree}))
+    digest = hashlib.sha256(body).hexdigest()
+    header = {"format": 2, "step": 4, "sha256": digest, "compression": "zlib"}
+    path = tmp_path / "ckpt_000000004.msgpack"
+    path.write_bytes(serialization.msgpack_serialize(header | {"body": body}))
+    path.with_suffix(".json").write_text(json.dumps(header | {"metadata": {}}))
+    out = restore_checkpoint(path, {"w": np.zeros(3), "k": None})
+    np.testing.assert_array_equal(out["w"], tree["w"])
+    raw = bytearray(path.read_bytes())
+    raw[raw.find(body) + len(body) // 2] ^= 0x10
+    path.write_bytes(bytes(raw))
+    with pytest.raises(ckpt.CheckpointError, match="damaged"):
+        restore_checkpoint(path, {"w": np.zeros(3), "k": None})
+
+
+def test_strided_views_are_saved_as_their_values(tmp_path):
+    """A replay cut to its filled slots is saved from a numpy view of the device buffer."""
+    full = np.arange(2 * 6 * 3, dtype=np.float32).reshape(2, 6, 3)
+    view = full[:, :4]
+    assert not view.flags.c_contiguous
+    path = save_checkpoint(tmp_path, 1, {"obs": view}, {})
+    np.testing.assert_array_equal(
+        restore_checkpoint(path, {"obs": np.zeros((2, 4, 3), np.float32)})["obs"], view
+    )
+
+
+def test_fill_receives_a_large_leaf_in_bounded_ordered_pieces(tmp_path, monkeypatch):
+    monkeypatch.setattr(ckpt, "_PIECE_BYTES", 3 * 5 * 4)  # 3 rows of [5] float32 per piece
+    obs = np.random.default_rng(0).normal(size=(2, 7, 5)).astype(np.float32)
+    tree = {"obs": obs, "w": jnp.ones(3)}
+    path = save_checkpoint(tmp_path, 1, tree, {})
+    seen = []
+
+    def fill(leaf_path, pieces):
+        out = np.zeros(obs.shape, obs.dtype)
+        for (i, j), block in pieces:
+            seen.append((leaf_path, i, j, block.shape))
+            out[i, j : j + len(block)] = block
+        return out
+
+    target = {"obs": jax.ShapeDtypeStruct(obs.shape, obs.dtype), "w": jnp.zeros(3)}
+    out = restore_checkpoint(path, target, fill=fill)
+    np.testing.assert_array_equal(out["obs"], obs)
+    np.testing.assert_array_equal(out["w"], np.ones(3))
+    assert [(i, j, s) for _, i, j, s in seen] == [
+        (i, j, (min(3, 7 - j), 5)) for i in range(2) for j in (0, 3, 6)
+    ]
 
 
 def test_compression_is_lossless_and_shrinks_repeated_padding(tmp_path):
@@ -221,11 +282,9 @@ def flip_exponent_bit(path, value: np.float32) -> None:
 
 
 def flip_a_bit_of_the_body(path) -> None:
-    """Flip one bit in the middle of the (compressed) stored body."""
+    """Flip one bit in the middle of the (compressed) stored leaves."""
     data = bytearray(path.read_bytes())
-    body = serialization.msgpack_restore(bytes(data))["body"]
-    at = data.find(body) + len(body) // 2
-    data[at] ^= 0x10
+    data[len(data) // 3] ^= 0x10
     path.write_bytes(bytes(data))
 
 

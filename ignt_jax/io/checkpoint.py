@@ -1,21 +1,29 @@
-"""Atomic, verified, pickle-free checkpoints of arbitrary pytrees (flax msgpack + a JSON
+"""Atomic, verified, pickle-free checkpoints of arbitrary pytrees (a streamed file + a JSON
 sidecar).
 
 Layout of a checkpoint directory::
 
-    ckpt_000012000.msgpack   # {"format": 2, "step", "sha256", "compression", "body": bytes}
-    ckpt_000012000.json      # {"format": 2, "step", "sha256", "compression", "metadata"}
+    ckpt_000012000.msgpack   # format 3: magic, leaf blobs, msgpack header, its length, sha256
+    ckpt_000012000.json      # {"format": 3, "step", "sha256", "compression", "metadata"}
 
-``body`` is the msgpack of ``{"typed_keys": {...}, "state": ...}``, zlib-compressed unless
-``compression`` is ``"none"`` (a replay's padded steps repeat their last observation, which
-compresses well, losslessly), and ``sha256`` the digest of the stored body, recorded in both
-files. :func:`restore_checkpoint` verifies before it decodes anything: the
-digest (one flipped bit anywhere in the state is caught), the step in the file against the step
-in its name (a checkpoint renamed into another's place), and the sidecar's step and digest
-against the msgpack's (a msgpack from another save beside this sidecar). Every failure is a
-:class:`CheckpointError` naming the file and the reason. Format 1 files (no digest) still load.
+The ``.msgpack`` file (its name kept from formats 1-2) is ``b"IGNTCKP3"``, then every array
+leaf's bytes in C order, zlib-compressed unless ``compression`` is ``"none"`` (a replay's
+padded steps repeat their last observation, which compresses well, losslessly), then the
+msgpack header (``format``, ``step``, ``compression``, ``typed_keys`` and each leaf's path,
+dtype, shape, offset and stored length), its length as 8 little-endian bytes, and last the
+sha256 of everything before it, also recorded in the sidecar. Leaves are written and read one
+piece (at most 64 MB) at a time, so neither a save nor a restore holds a second copy of a
+large replay: a save streams numpy views of the state, and :func:`restore_checkpoint` can hand
+a leaf to the caller in pieces (``fill``).
 
-The msgpack file is the commit point: the sidecar is written first, so a visible checkpoint
+:func:`restore_checkpoint` verifies before it decodes anything: the digest (one flipped bit
+anywhere in the file is caught), the step in the file against the step in its name (a
+checkpoint renamed into another's place), and the sidecar's step and digest against the
+file's (a checkpoint from another save beside this sidecar). Every failure is a
+:class:`CheckpointError` naming the file and the reason. Formats 1 (no digest) and 2 (one
+msgpack map with a compressed body) still load.
+
+The ``.msgpack`` file is the commit point: the sidecar is written first, so a visible checkpoint
 always has its metadata, and both are written to a temp file in the same directory, fsynced
 and ``os.replace``d, so a crash mid-write never leaves a partial file under a checkpoint name.
 
@@ -32,7 +40,7 @@ import os
 import re
 import tempfile
 import zlib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -40,8 +48,10 @@ import jax
 import numpy as np
 from flax import serialization
 
-FORMAT_VERSION = 2
-_READABLE_FORMATS = (1, 2)
+FORMAT_VERSION = 3
+_READABLE_FORMATS = (1, 2, 3)
+_MAGIC = b"IGNTCKP3"  # format 3 files start with it; formats 1-2 are one msgpack map
+_PIECE_BYTES = 64 << 20  # what a save or a restore holds of one leaf at a time
 _CKPT_RE = re.compile(r"^ckpt_(\d{9,})\.msgpack$")
 _SCALARS = (bool, int, float, complex, np.generic)
 
@@ -150,6 +160,47 @@ def latest_checkpoint(directory: str | os.PathLike[str]) -> tuple[int, Path] | N
     return ckpts[-1] if ckpts else None
 
 
+class _Digest:
+    """A file being written, and the sha256 of what went into it so far."""
+
+    def __init__(self, f):
+        self.f, self.sha = f, hashlib.sha256()
+
+    def write(self, data) -> None:
+        self.sha.update(data)
+        self.f.write(data)
+
+
+def _leaf_pieces(arr: np.ndarray):
+    """``arr``'s bytes in C order as memoryviews of at most ``_PIECE_BYTES`` each, without a
+    copy of the whole leaf (a replay sliced to its filled slots is a strided view)."""
+    if arr.ndim == 0:
+        yield memoryview(np.ascontiguousarray(arr).reshape(1).view(np.uint8))
+    elif arr.flags.c_contiguous:
+        flat = arr.reshape(-1).view(np.uint8)
+        for at in range(0, flat.size, _PIECE_BYTES):
+            yield memoryview(flat[at : at + _PIECE_BYTES])
+    else:
+        for row in arr:
+            yield from _leaf_pieces(row)
+
+
+def _write_leaf(out: _Digest, arr: np.ndarray, compress: bool) -> int:
+    """Stream one leaf into ``out`` (zlib level 1 unless ``compress`` is off); ``-> bytes
+    written``."""
+    written = 0
+    deflate = zlib.compressobj(1) if compress else None
+    for piece in _leaf_pieces(arr):
+        data = deflate.compress(piece) if deflate else piece
+        out.write(data)
+        written += len(data)
+    if deflate:
+        tail = deflate.flush()
+        out.write(tail)
+        written += len(tail)
+    return written
+
+
 def save_checkpoint(
     directory: str | os.PathLike[str],
     step: int,
@@ -161,10 +212,11 @@ def save_checkpoint(
     """Atomically write ``tree`` (and JSON ``metadata``) as the checkpoint for ``step``.
 
     Keeps the newest ``keep`` checkpoints up to ``step`` and deletes older ones; checkpoints
-    of later steps are never touched (they are not this save's predecessors). Everything is
-    serialised in memory before any file is touched, so a bad leaf or non-JSON metadata writes
-    nothing. ``compress``: zlib at level 1 (fast; most of a replay is padding). Returns the
-    msgpack path.
+    of later steps are never touched (they are not this save's predecessors). The tree and
+    the metadata are checked before any file is touched, so a bad leaf or non-JSON metadata
+    writes nothing. The leaves are streamed to the file one piece at a time (``compress``:
+    zlib at level 1, fast; most of a replay is padding), so a save needs little memory beyond
+    the tree itself, whose numpy leaves may be views. Returns the msgpack path.
     """
     if keep < 1:
         raise ValueError(f"keep must be >= 1, got {keep}")
@@ -180,21 +232,51 @@ def save_checkpoint(
             leaf = jax.random.key_data(leaf)
         return _leaf_to_numpy(path, leaf)
 
-    state = _map_state(serialization.to_state_dict(tree), encode)
-    body = serialization.msgpack_serialize({"typed_keys": typed_keys, "state": state})
-    body = zlib.compress(body, 1) if compress else body
-    digest = hashlib.sha256(body).hexdigest()
+    leaves = _flatten_state(_map_state(serialization.to_state_dict(tree), encode))
     compression = "zlib" if compress else "none"
-    header = {"format": FORMAT_VERSION, "step": step, "sha256": digest, "compression": compression}
-    data = serialization.msgpack_serialize(header | {"body": body})
-    sidecar = header | {"metadata": dict(metadata)}
-    sidecar_bytes = json.dumps(sidecar, indent=2, sort_keys=True).encode()
-
+    json.dumps(dict(metadata))  # non-JSON metadata fails here, before anything is written
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     path = checkpoint_path(directory, step)
-    atomic_write(_sidecar_path(path), sidecar_bytes)  # sidecar first: msgpack is the commit
-    atomic_write(path, data)
+
+    def write_body(f) -> str:
+        out = _Digest(f)
+        out.write(_MAGIC)
+        specs: dict[str, Any] = {}
+        offset = len(_MAGIC)
+        for k, v in leaves.items():
+            if v is None:
+                specs[k] = None
+                continue
+            length = _write_leaf(out, v, compress)
+            specs[k] = [v.dtype.name, list(v.shape), offset, length]
+            offset += length
+        header = serialization.msgpack_serialize(
+            {"format": FORMAT_VERSION, "step": step, "compression": compression,
+             "typed_keys": typed_keys, "leaves": specs}
+        )  # fmt: skip
+        out.write(header)
+        out.write(len(header).to_bytes(8, "little"))
+        digest = out.sha.digest()
+        f.write(digest)
+        return digest.hex()
+
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.fchmod(fd, 0o666 & ~_UMASK)
+        with os.fdopen(fd, "wb") as f:
+            digest = write_body(f)
+            f.flush()
+            os.fsync(f.fileno())
+        sidecar = {"format": FORMAT_VERSION, "step": step, "sha256": digest,
+                   "compression": compression, "metadata": dict(metadata)}  # fmt: skip
+        # sidecar first: the msgpack's rename is the commit
+        atomic_write(_sidecar_path(path), json.dumps(sidecar, indent=2, sort_keys=True).encode())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _fsync_dir(directory)
     _prune(directory, step, keep)
     return path
 
@@ -244,18 +326,152 @@ def _step_in_name(path: Path) -> int | None:
     return int(m.group(1)) if m else None
 
 
-def read_verified(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The decoded ``{"typed_keys", "state"}`` of the checkpoint at ``path``, after checking
-    its digest, its step against its name and its sidecar; a :class:`CheckpointError` names
-    the file and what is wrong."""
+class _LeafStream:
+    """One stored leaf's bytes, decompressed piece by piece as they are asked for."""
+
+    def __init__(self, f, offset: int, length: int, compression: str):
+        f.seek(offset)
+        self.f, self.left = f, length
+        self.inflate = zlib.decompressobj() if compression == "zlib" else None
+        self.tail = b""  # compressed input not yet consumed
+        self.ready = memoryview(b"")  # decompressed, not yet handed out
+
+    def _more(self, want: int) -> memoryview:
+        cap = min(max(want, 1), _PIECE_BYTES)
+        if self.inflate is None:
+            k = min(cap, self.left)
+            self.left -= k
+            return memoryview(self.f.read(k))
+        while True:
+            if not self.tail and self.left:
+                k = min(_PIECE_BYTES, self.left)
+                self.tail = self.f.read(k)
+                self.left -= k
+            out = self.inflate.decompress(self.tail, cap)
+            self.tail = self.inflate.unconsumed_tail
+            if out or self.inflate.eof or not (self.tail or self.left):
+                return memoryview(out)
+
+    def read_into(self, view: memoryview) -> None:
+        pos, n = 0, len(view)
+        while pos < n:
+            if not len(self.ready):
+                self.ready = self._more(n - pos)
+                if not len(self.ready):
+                    raise ValueError("a leaf is shorter than its header says")
+            take = min(len(self.ready), n - pos)
+            view[pos : pos + take] = self.ready[:take]
+            self.ready = self.ready[take:]
+            pos += take
+
+
+def _bytes_of(arr: np.ndarray) -> memoryview:
+    return memoryview(arr.reshape(-1).view(np.uint8))
+
+
+class _Stored:
+    """A verified checkpoint: its typed keys, its leaves' specs (flat paths) and their reads.
+
+    Format 3 reads a leaf from the file when asked (whole, or in pieces along its first two
+    axes); formats 1-2 were decoded whole when opened."""
+
+    def __init__(self, path: Path, payload: dict[str, Any]):
+        self.path, self.typed_keys = path, payload["typed_keys"]
+        self.compression = payload.get("compression", "none")
+        if payload["format"] == 3:
+            self.arrays = None
+            self.specs = {
+                k: None if v is None else (jax.numpy.dtype(v[0]), tuple(v[1]), v[2], v[3])
+                for k, v in payload["leaves"].items()
+            }
+        else:
+            self.arrays = _flatten_state(payload["state"])
+            self.specs = {
+                k: None if v is None else (v.dtype, v.shape, None, None)
+                for k, v in self.arrays.items()
+            }
+
+    def _stream(self, f, leaf: str) -> _LeafStream:
+        _, _, offset, length = self.specs[leaf]
+        return _LeafStream(f, offset, length, self.compression)
+
+    def read(self, leaf: str) -> np.ndarray | None:
+        if self.arrays is not None or self.specs[leaf] is None:
+            return None if self.specs[leaf] is None else self.arrays[leaf]
+        dtype, shape, _, _ = self.specs[leaf]
+        out = np.empty(shape, dtype)
+        with open(self.path, "rb") as f:
+            self._guarded(lambda: self._stream(f, leaf).read_into(_bytes_of(out)))
+        return out
+
+    def pieces(self, leaf: str):
+        """``((i, j), block)`` with ``block = leaf[i, j : j + m]`` of at most
+        ``_PIECE_BYTES``, in order (a leaf of fewer than 2 axes: one piece, ``((), leaf)``)."""
+        dtype, shape, _, _ = self.specs[leaf]
+        if len(shape) < 2:
+            yield (), self.read(leaf)
+            return
+        whole = self.arrays[leaf] if self.arrays is not None else None
+        row = int(np.prod(shape[2:], dtype=np.int64)) * np.dtype(dtype).itemsize
+        m = max(1, _PIECE_BYTES // max(row, 1))
+        with open(self.path, "rb") as f:
+            stream = None if whole is not None else self._stream(f, leaf)
+            for i in range(shape[0]):
+                for j in range(0, shape[1], m):
+                    if whole is not None:
+                        yield (i, j), whole[i, j : j + m]
+                        continue
+                    block = np.empty((min(m, shape[1] - j), *shape[2:]), dtype)
+                    self._guarded(lambda b=block: stream.read_into(_bytes_of(b)))
+                    yield (i, j), block
+
+    def _guarded(self, read) -> None:
+        try:
+            read()
+        except (ValueError, zlib.error) as err:
+            raise CheckpointError(f"checkpoint {self.path.name} is damaged ({err})") from err
+
+
+def _verified_v3(path: Path, f, size: int) -> dict[str, Any]:
+    """The header of a format-3 file after checking its sha256 trailer (the file streamed
+    through the digest, not read into memory)."""
+    name = path.name
+    if size < len(_MAGIC) + 8 + 32:
+        raise CheckpointError(f"checkpoint {name} is damaged (truncated)")
+    sha, left = hashlib.sha256(), size - 32
+    f.seek(0)
+    while left:
+        piece = f.read(min(_PIECE_BYTES, left))
+        if not piece:
+            raise CheckpointError(f"checkpoint {name} is damaged (truncated)")
+        sha.update(piece)
+        left -= len(piece)
+    if sha.digest() != f.read(32):
+        raise CheckpointError(f"checkpoint {name} is damaged (its sha256 does not match)")
+    f.seek(size - 40)
+    n = int.from_bytes(f.read(8), "little")
+    f.seek(size - 40 - n)
+    header = serialization.msgpack_restore(f.read(n))
+    return header | {"sha256": sha.hexdigest()}
+
+
+def _open_verified(path: str | os.PathLike[str]) -> _Stored:
+    """The checkpoint at ``path``, after checking its digest, its step against its name and
+    its sidecar; a :class:`CheckpointError` names the file and what is wrong."""
     path = Path(path)
     name = path.name
     try:
-        raw = path.read_bytes()
+        with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if f.read(len(_MAGIC)) == _MAGIC:
+                payload = _verified_v3(path, f, size)
+            else:
+                f.seek(0)
+                payload = _decode_v1_v2(name, f.read())
     except OSError as err:
         raise CheckpointError(f"checkpoint {name} is unreadable ({err.strerror or err})") from err
-    try:
-        payload = serialization.msgpack_restore(raw)
+    except CheckpointError:
+        raise
     except Exception as err:  # msgpack raises several types for truncated or garbled input
         raise CheckpointError(f"checkpoint {name} is damaged (not msgpack: {err})") from err
     if not isinstance(payload, dict) or payload.get("format") not in _READABLE_FORMATS:
@@ -266,23 +482,32 @@ def read_verified(path: str | os.PathLike[str]) -> dict[str, Any]:
             f"checkpoint {name} holds step {step}, not the step {_step_in_name(path)} its name "
             "says (a checkpoint moved into another's place)"
         )
-    if payload["format"] == 1:
-        return payload  # written before digests existed
-    body = payload.get("body")
-    if not isinstance(body, bytes) or hashlib.sha256(body).hexdigest() != payload.get("sha256"):
-        raise CheckpointError(f"checkpoint {name} is damaged (its sha256 does not match)")
-    sidecar = _read_sidecar(path)
-    if (sidecar.get("step"), sidecar.get("sha256")) != (step, payload["sha256"]):
-        raise CheckpointError(
-            f"checkpoint {name} does not belong to its sidecar {_sidecar_path(path).name} "
-            "(different step or sha256)"
-        )
-    try:
-        if payload.get("compression", "none") == "zlib":
-            body = zlib.decompress(body)
-        return serialization.msgpack_restore(body)
-    except Exception as err:
-        raise CheckpointError(f"checkpoint {name} is damaged ({err})") from err
+    if payload["format"] > 1:
+        sidecar = _read_sidecar(path)
+        if (sidecar.get("step"), sidecar.get("sha256")) != (step, payload["sha256"]):
+            raise CheckpointError(
+                f"checkpoint {name} does not belong to its sidecar {_sidecar_path(path).name} "
+                "(different step or sha256)"
+            )
+    if payload["format"] == 2:
+        try:
+            body = payload["body"]
+            if payload.get("compression", "none") == "zlib":
+                body = zlib.decompress(body)
+            payload |= serialization.msgpack_restore(body)
+        except Exception as err:
+            raise CheckpointError(f"checkpoint {name} is damaged ({err})") from err
+    return _Stored(path, payload)
+
+
+def _decode_v1_v2(name: str, raw: bytes) -> Any:
+    """A format 1-2 file: one msgpack map (format 2's body checked against its sha256)."""
+    payload = serialization.msgpack_restore(raw)
+    if isinstance(payload, dict) and payload.get("format") == 2:
+        body = payload.get("body")
+        if not isinstance(body, bytes) or hashlib.sha256(body).hexdigest() != payload.get("sha256"):
+            raise CheckpointError(f"checkpoint {name} is damaged (its sha256 does not match)")
+    return payload
 
 
 def _describe(x: Any) -> str:
@@ -294,25 +519,30 @@ def impl_shape(key: jax.Array) -> tuple[int, ...]:
     return jax.eval_shape(jax.random.key_data, key).shape[key.ndim :]
 
 
-def restore_checkpoint(path: str | os.PathLike[str], target_tree: PyTree) -> PyTree:
+def restore_checkpoint(
+    path: str | os.PathLike[str],
+    target_tree: PyTree,
+    fill: Callable[[str, Iterator[tuple[tuple[int, ...], np.ndarray]]], Any] | None = None,
+) -> PyTree:
     """Load the checkpoint at ``path`` into the structure of ``target_tree``.
 
-    The file is verified first (:func:`read_verified`, a :class:`CheckpointError` if it fails).
-    The saved tree must have the same leaf paths, dtypes and shapes as ``target_tree`` and the
-    same leaves must be typed PRNG keys (of the same implementation); otherwise a ValueError
-    names the first offending leaf path. Leaves come back as the target's kind: jax arrays
-    (placed like the target leaf), numpy arrays or Python scalars; a ``ShapeDtypeStruct``
-    target leaf (shape and dtype only) comes back as a host numpy array.
+    The file is verified first (a :class:`CheckpointError` if it fails). The saved tree must
+    have the same leaf paths, dtypes and shapes as ``target_tree`` and the same leaves must be
+    typed PRNG keys (of the same implementation); otherwise a ValueError names the first
+    offending leaf path. Leaves come back as the target's kind: jax arrays (placed like the
+    target leaf), numpy arrays or Python scalars; a ``ShapeDtypeStruct`` target leaf (shape
+    and dtype only) comes back as a host numpy array, or, with ``fill``, as
+    ``fill(leaf_path, pieces)``, ``pieces`` yielding ``((i, j), leaf[i, j : j + m])`` blocks
+    of at most 64 MB in order: a caller can place a large leaf without holding it whole.
     """
     path = Path(path)
-    payload = read_verified(path)
-    saved = _flatten_state(payload["state"])
-    saved_typed: dict[str, str] = payload["typed_keys"]
+    stored = _open_verified(path)
+    saved_typed: dict[str, str] = stored.typed_keys
 
     target_state = serialization.to_state_dict(target_tree)
     target = _flatten_state(target_state)
-    missing = sorted(set(target) - set(saved))
-    extra = sorted(set(saved) - set(target))
+    missing = sorted(set(target) - set(stored.specs))
+    extra = sorted(set(stored.specs) - set(target))
     if missing or extra:
         raise CheckpointError(
             f"checkpoint {path.name} does not match the target tree: "
@@ -320,7 +550,7 @@ def restore_checkpoint(path: str | os.PathLike[str], target_tree: PyTree) -> PyT
         )
 
     def decode(leaf_path: str, t: Any) -> Any:
-        s = saved[leaf_path]
+        spec = stored.specs[leaf_path]
         where = f"checkpoint {path.name}, leaf {leaf_path!r}"
         typed = _is_typed_key(t)
         if typed != (leaf_path in saved_typed):
@@ -340,13 +570,15 @@ def restore_checkpoint(path: str | os.PathLike[str], target_tree: PyTree) -> PyT
             t_arr = t  # compared by shape and dtype: no host copy of a large leaf
         else:
             t_arr = _leaf_to_numpy(leaf_path, t)
-        if (t_arr is None) != (s is None) or (
+        if (t_arr is None) != (spec is None) or (
             t_arr is not None
-            and (np.dtype(t_arr.dtype) != s.dtype or tuple(t_arr.shape) != s.shape)
+            and (np.dtype(t_arr.dtype) != spec[0] or tuple(t_arr.shape) != tuple(spec[1]))
         ):
-            raise CheckpointError(
-                f"{where}: checkpoint has {_describe(s)}, target {_describe(t_arr)}"
-            )
+            got = "None" if spec is None else f"{spec[0]}{list(spec[1])}"
+            raise CheckpointError(f"{where}: checkpoint has {got}, target {_describe(t_arr)}")
+        if isinstance(t, jax.ShapeDtypeStruct) and fill is not None:
+            return fill(leaf_path, stored.pieces(leaf_path))
+        s = stored.read(leaf_path)
         if typed:
             key = jax.random.wrap_key_data(s, impl=saved_typed[leaf_path])
             return jax.device_put(key, t.sharding)

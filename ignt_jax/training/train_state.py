@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 
 import jax
 import numpy as np
+from flax import serialization, traverse_util
 
 from ignt_jax.io.checkpoint import (
     CheckpointError,
@@ -33,8 +34,9 @@ from ignt_jax.training.loop import TrainCarry
 
 
 def _with_buffer_slots(carry: TrainCarry, filled: int) -> TrainCarry:
-    """``carry`` with every buffer leaf cut to its first ``filled`` slots (axis 1)."""
-    data = jax.tree.map(lambda x: x[:, :filled], carry.buffer.data)
+    """``carry`` with every buffer leaf cut to its first ``filled`` slots (axis 1), as host
+    views of the device buffer (no copy on CPU; the save streams them to the file)."""
+    data = jax.tree.map(lambda x: np.asarray(x)[:, :filled], carry.buffer.data)
     return carry.replace(buffer=carry.buffer.replace(data=data))
 
 
@@ -57,22 +59,30 @@ def restore_train_state(path: str | os.PathLike[str], target: TrainCarry) -> Tra
         raise CheckpointError(
             f"checkpoint {Path(path).name}: buffer_filled {filled!r} is not in [0, {capacity}]"
         )
-    # The buffer's saved slots are read to the host and written into the target's (donated)
-    # buffer in place: a resume holds the replay about once, not three times over.
+    # The buffer's saved slots are read in pieces of at most 64 MB and written into the
+    # target's (donated) buffer in place: a resume holds the replay about once.
     slots = jax.tree.map(
         lambda x: jax.ShapeDtypeStruct((x.shape[0], filled, *x.shape[2:]), x.dtype),
         target.buffer.data,
     )
     template = target.replace(buffer=target.buffer.replace(data=slots))
-    restored = restore_checkpoint(path, template)
-    data = _fill_slots(target.buffer.data, restored.buffer.data)
-    return restored.replace(buffer=restored.buffer.replace(data=data))
+    full = traverse_util.flatten_dict(serialization.to_state_dict(target.buffer.data), sep="/")
+    prefix = "buffer/data/"
+
+    def fill(leaf_path: str, pieces) -> jax.Array:
+        leaf = full.pop(leaf_path.removeprefix(prefix))
+        for index, block in pieces:
+            leaf = _set_block(leaf, block, *index)
+        return leaf
+
+    return restore_checkpoint(path, template, fill=fill)
 
 
 @functools.partial(jax.jit, donate_argnums=0)
-def _fill_slots(full, part):
-    """``full`` with its first slots (axis 1) replaced by ``part``, updated in place."""
-    return jax.tree.map(lambda f, p: f.at[:, : p.shape[1]].set(p), full, part)
+def _set_block(full: jax.Array, block: jax.Array, i, j) -> jax.Array:
+    """``full`` with ``full[i, j : j + len(block)] = block``, updated in place."""
+    start = (i, j) + (0,) * (full.ndim - 2)
+    return jax.lax.dynamic_update_slice(full, block[None], start)
 
 
 class Restored(NamedTuple):
