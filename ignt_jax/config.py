@@ -33,6 +33,7 @@ CHOICES: dict[str, tuple] = {
     "actor_estimator": ACTOR_ESTIMATORS,
     "transform": ("ignt", "identity"),
     "transform_order": ("forward", "reverse", "alternate"),
+    "transform_trunk": ("separate", "shared"),
     "execute": ("decentralised", "transformed"),
     "critics": (0, 1, 2),
     "fop_soft_values": ("all", "available"),
@@ -119,6 +120,9 @@ class Config:
     # (transforms.default_hidden: 64 on MPE, 128 on smac:8m, 256 on MMM2)
     transform_hidden: int = 0
     transform_order: str = "forward"
+    # "separate": g_i and h_i are two MLPs; "shared": one trunk, two output layers (about
+    # half the transform's work; experiments/bench/transform_cost.py measures it)
+    transform_trunk: str = "separate"
     transform_condition_on_state: bool = False
     # "decentralised": the env executes each agent's own u_i (CTDE, the default); "transformed":
     # training rollouts execute the transformed joint action F(u) (the paper's Eq. 9 read
@@ -273,6 +277,12 @@ def _validate(c: Config) -> None:
         "transform_order",
         c.transform_order,
         "'forward', 'reverse' or 'alternate'",
+    )
+    _check(
+        c.transform_trunk in CHOICES["transform_trunk"],
+        "transform_trunk",
+        c.transform_trunk,
+        "'separate' or 'shared'",
     )
     _check(
         c.execute in CHOICES["execute"],

@@ -38,18 +38,24 @@ def _normal(seed, shape):
     return jnp.asarray(np.random.default_rng(seed).standard_normal(shape), jnp.float32)
 
 
-def _setup(n, d, passes, order, cond_dim, batch=(), seed=0, hidden=16):
-    module = IGNT(n_agents=n, action_dim=d, passes=passes, hidden=hidden, order=order)
+def _setup(n, d, passes, order, cond_dim, batch=(), seed=0, hidden=16, shared_trunk=False):
+    module = IGNT(
+        n_agents=n, action_dim=d, passes=passes, hidden=hidden, order=order,
+        shared_trunk=shared_trunk,
+    )  # fmt: skip
     u = _normal(seed, (*batch, n, d))
     cond = _normal(seed + 100, (*batch, cond_dim)) if cond_dim else None
     params = _random_params(module, seed + 200, u, cond)
     return module, params, u, cond
 
 
+@pytest.mark.parametrize("shared_trunk", [False, True])
 @pytest.mark.parametrize("n,d,passes,order,cond_dim", CASES)
-def test_det_one_inverse_and_log_det(n, d, passes, order, cond_dim):
+def test_det_one_inverse_and_log_det(n, d, passes, order, cond_dim, shared_trunk):
     """|det J| = 1 (jacfwd), inverse(forward(u)) = u, forward(inverse(u)) = u, log_det = 0."""
-    module, params, u, cond = _setup(n, d, passes, order, cond_dim, batch=(6,), seed=n + d)
+    module, params, u, cond = _setup(
+        n, d, passes, order, cond_dim, batch=(6,), seed=n + d, shared_trunk=shared_trunk
+    )
 
     @jax.jit
     def run(params, u, cond):
@@ -77,17 +83,22 @@ def test_det_one_inverse_and_log_det(n, d, passes, order, cond_dim):
 
 
 def _np_mlp(w, x):
+    """g(x), h(x): two trunks (w1 [2, in, H]) or one shared by both output layers ([1, ...])."""
     z = np.tanh(np.einsum("i,kih->kh", x, w["w1"]) + w["b1"])
     z = np.tanh(np.einsum("ki,kih->kh", z, w["w2"]) + w["b2"])
-    out = np.einsum("ki,kid->kd", z, w["w3"]) + w["b3"]
-    return out[0], out[1]
+    g = z[0] @ w["w3"][0] + w["b3"][0]
+    h = z[-1] @ w["w3"][1] + w["b3"][1]
+    return g, h
 
 
+@pytest.mark.parametrize("shared_trunk", [False, True])
 @pytest.mark.parametrize("order", ["forward", "reverse", "alternate"])
-def test_matches_eq8_by_hand(order):
+def test_matches_eq8_by_hand(order, shared_trunk):
     """Recompute F with numpy from Eq. 8, including the context c_i and the agent order."""
     n, d, passes, cond_dim = 3, 2, 2, 2
-    module, params, u, cond = _setup(n, d, passes, order, cond_dim)
+    module, params, u, cond = _setup(n, d, passes, order, cond_dim, shared_trunk=shared_trunk)
+    trunks = params["params"]["w2"].shape[2]
+    assert trunks == (1 if shared_trunk else 2) and params["params"]["w3"].shape[2] == 2
     ut, _ = module.apply(params, u, cond)
     w = jax.tree.map(np.asarray, params["params"])
     v = np.array(u, np.float64)
@@ -285,12 +296,15 @@ def test_vdn_critic_with_ignt_represents_the_matrix_game():
     assert mse[True] > 40.0
 
 
+@pytest.mark.parametrize("shared_trunk", [False, True])
 @pytest.mark.parametrize("n,d,passes,order,cond_dim", CASES)
-def test_onehot_row_gathers_equal_the_matmuls(n, d, passes, order, cond_dim):
+def test_onehot_row_gathers_equal_the_matmuls(n, d, passes, order, cond_dim, shared_trunk):
     """``index`` (u = one_hot(index)): the first pass gathers first-layer rows for the slots it
     has not changed yet; ``F(u)``, ``log_det`` and every parameter's gradient are those of
     the plain matmuls."""
-    module, params, _, _ = _setup(n, d, passes, order, cond_dim, batch=(3, 2))
+    module, params, _, _ = _setup(
+        n, d, passes, order, cond_dim, batch=(3, 2), shared_trunk=shared_trunk
+    )
     index = jnp.asarray(np.random.default_rng(5).integers(0, d, (3, 2, n)), jnp.int32)
     u = jax.nn.one_hot(index, d)
     cond = _normal(7, (3, 1, cond_dim)) if cond_dim else None  # shared over an axis

@@ -124,6 +124,7 @@ def make_nets(config: Config, env: Env) -> MACNets:
             hidden=transform_width(config, env),
             order=config.transform_order,
             identity=config.transform_kind == "identity",
+            shared_trunk=config.transform_trunk == "shared",
         ),
         mixer=make_joint_mixer(config, n),
         discrete=env.discrete,

@@ -16,8 +16,10 @@ Jacobian determinant is ``exp(Σ s_i) = 1`` exactly (Theorem 1, Proposition 1) w
 can assert it. With ``d = 1`` the scale is ``exp(0) = 1`` and the layer is a pure shift.
 
 ``g_i`` and ``h_i`` are separate MLPs per (pass, agent): ``in -> hidden -> hidden -> d`` with
-tanh. Their weights are stacked (``[passes, N, 2, ...]``, the axis of size 2 being ``g`` / ``h``)
-and the sequence of bijections runs under one ``lax.scan``, so compile time does not grow with
+tanh. Their weights are stacked (``[passes, N, 2, ...]``, the axis of size 2 being ``g`` / ``h``).
+With ``shared_trunk`` they share the two hidden layers and keep their own output layers (one
+network with outputs ``s`` and ``t``, as RealNVP's coupling layers compute them): about half
+the work per bijection, and the determinant stays 1 (``g`` is still centred). The sequence of bijections runs under one ``lax.scan``, so compile time does not grow with
 ``N * passes``. Initialisation: hidden layers LeCun-normal, the **output layers zero**, so ``F``
 starts as the exact identity (the X+IGNT critic starts equal to X's) and training moves it away;
 gradients reach the output layers at once (as in Glow's / RealNVP's zero-initialised couplings).
@@ -79,21 +81,21 @@ def others_index(n_agents: int) -> np.ndarray:
 def _mlp_pair(w: dict[str, Array], x: Array, extra: Array | None = None) -> tuple[Array, Array]:
     """``g(x), h(x)`` for one bijection: ``x [..., in] -> ([..., d], [..., d])``.
 
-    The two first layers share their input, so they run as one ``[in, 2·hidden]`` matmul;
-    the later layers are two plain matmuls (batched einsums over the g/h axis are about 2x
-    slower on CPU). ``extra [..., 2·hidden]`` (broadcasting against ``x``'s leading dims) is
-    added to the first layer's pre-activation: the conditioning's part of it, computed apart.
+    Separate trunks (``w1 [2, in, H]``): the two first layers share their input, so they run as
+    one ``[in, 2·H]`` matmul; the later layers are two plain matmuls (batched einsums over the
+    g/h axis are about 2x slower on CPU). A shared trunk (``w1 [1, in, H]``, ``w2 [1, H, H]``)
+    runs once and its two output layers read the same features. ``extra [..., trunks·H]``
+    (broadcasting against ``x``'s leading dims) is added to the first layer's pre-activation:
+    the conditioning's part of it, computed apart.
     """
-    hidden = w["w1"].shape[-1]
-    w1 = jnp.concatenate([w["w1"][0], w["w1"][1]], axis=-1)
-    b1 = jnp.concatenate([w["b1"][0], w["b1"][1]], axis=-1)
-    pre = x @ w1 + b1
+    trunks, hidden = w["w1"].shape[0], w["w1"].shape[-1]
+    pre = x @ jnp.concatenate(list(w["w1"]), axis=-1) + jnp.concatenate(list(w["b1"]), axis=-1)
     z = jnp.tanh(pre if extra is None else pre + extra)
-    outs = []
-    for k, zk in enumerate((z[..., :hidden], z[..., hidden:])):
-        zk = jnp.tanh(zk @ w["w2"][k] + w["b2"][k])
-        outs.append(zk @ w["w3"][k] + w["b3"][k])
-    return outs[0], outs[1]
+    feats = [jnp.tanh(z[..., k * hidden : (k + 1) * hidden] @ w["w2"][k] + w["b2"][k])
+             for k in range(trunks)]  # fmt: skip
+    g = feats[0] @ w["w3"][0] + w["b3"][0]
+    t = feats[-1] @ w["w3"][1] + w["b3"][1]
+    return g, t
 
 
 def _context(u: Array, others: Array) -> Array:
@@ -118,7 +120,7 @@ def _conditioning_parts(weights: dict[str, Array], cond: Array) -> tuple[dict, A
     n_slot_rows = weights["w1"].shape[-2] - cond.shape[-1]
     w1_cond = weights["w1"][..., n_slot_rows:, :]  # [K, 2, C, H]
     parts = jnp.einsum("...c,kgch->k...gh", cond, w1_cond)
-    parts = parts.reshape(*parts.shape[:-2], -1)  # g's hidden units, then h's
+    parts = parts.reshape(*parts.shape[:-2], -1)  # g's hidden units, then h's (if separate)
     return weights | {"w1": weights["w1"][..., :n_slot_rows, :]}, parts
 
 
@@ -145,7 +147,7 @@ def _onehot_first_pass(
     visited: list[int] = []
     for j, i in enumerate(agents):
         w = jax.tree.map(lambda a, j=j: a[j], weights)
-        w1 = jnp.concatenate([w["w1"][0], w["w1"][1]], axis=-1)  # [(N-1)d, 2H]
+        w1 = jnp.concatenate(list(w["w1"]), axis=-1)  # [(N-1)d, trunks·H]
         w1 = w1.reshape(len(others[i]), d, w1.shape[-1])  # per context slot
         dense_pos = [p for p, k in enumerate(others[i]) if k in visited]
         gathered = sum(
@@ -244,13 +246,15 @@ class IGNT(nn.Module):
     hidden: int = 64
     order: str = "forward"
     identity: bool = False
+    shared_trunk: bool = False  # g_i and h_i: one trunk, two output layers (RealNVP's s, t)
 
     @nn.compact
     def _weights(self, cond_dim: int) -> dict[str, Array]:
-        """The stacked weights ``[P, N, 2(g/h), ...]``, gathered into application order."""
+        """The stacked weights ``[P, N, trunks, ...]`` (``w3``/``b3``: ``[P, N, 2(g/h), ...]``),
+        gathered into application order; ``trunks`` is 2 (g, h) or 1 (shared)."""
         n, d, p, hdim = self.n_agents, self.action_dim, self.passes, self.hidden
         in_dim = (n - 1) * d + cond_dim
-        lead = (p, n, 2)
+        lead = (p, n, 1 if self.shared_trunk else 2)
         dense = nn.initializers.variance_scaling(
             1.0, "fan_in", "truncated_normal", in_axis=-2, out_axis=-1, batch_axis=(0, 1, 2)
         )
@@ -260,8 +264,8 @@ class IGNT(nn.Module):
             "b1": self.param("b1", zeros, (*lead, hdim)),
             "w2": self.param("w2", dense, (*lead, hdim, hdim)),
             "b2": self.param("b2", zeros, (*lead, hdim)),
-            "w3": self.param("w3", zeros, (*lead, hdim, d)),  # zero: F starts as identity
-            "b3": self.param("b3", zeros, (*lead, d)),
+            "w3": self.param("w3", zeros, (p, n, 2, hdim, d)),  # zero: F starts as identity
+            "b3": self.param("b3", zeros, (p, n, 2, d)),
         }
         pass_idx, agents = agent_sequence(n, p, self.order)
         return jax.tree.map(lambda a: a[pass_idx, agents], w)

@@ -1,9 +1,10 @@
-"""What the transform costs: X, X_ignt at the default width and at ``--narrow``, and X_mac (the
-same actor-critic with the identity transform), compiled in one child process and their chunks
+"""What the transform costs: X; X_ignt at the default width and at ``--narrow``, each with
+separate g/h trunks and with a shared one (``transform_trunk``); and X_mac (the same
+actor-critic with the identity transform), compiled in one child process and their chunks
 timed in turn (``ignt_speed``'s worker). Prints JSON: each variant's env-steps/s per round and
 the median over rounds of its rate over X's in the same round.
 
-    python experiments/bench/transform_width.py --env smac:8m --algo vdn
+    python experiments/bench/transform_cost.py --env smac:8m --algo vdn
 """
 
 from __future__ import annotations
@@ -45,6 +46,10 @@ def main(argv: list[str] | None = None) -> int:
         x: fields(x),
         f"{x}_ignt": fields(f"{x}_ignt", **est),
         f"{x}_ignt:width{args.narrow}": fields(f"{x}_ignt", transform_hidden=args.narrow, **est),
+        f"{x}_ignt:shared": fields(f"{x}_ignt", transform_trunk="shared", **est),
+        f"{x}_ignt:shared,width{args.narrow}": fields(
+            f"{x}_ignt", transform_trunk="shared", transform_hidden=args.narrow, **est
+        ),
         f"{x}_mac": fields(f"{x}_mac", **est),
     }
     result = run_worker(
