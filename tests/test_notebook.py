@@ -39,7 +39,7 @@ def test_the_committed_notebook_holds_its_outputs():
 @pytest.mark.slow
 def test_quickstart_notebook_runs_cell_by_cell(tmp_path, monkeypatch):
     """Every code cell, in order, in one namespace, as a kernel would run them (a few minutes
-    on two shared cores: the notebook's own 2-seed, 20k-step training)."""
+    on two shared cores: the notebook's own 2-seed training, the default run's 30k steps)."""
     cwd = tmp_path / "cwd"
     cwd.mkdir()
     monkeypatch.chdir(cwd)
