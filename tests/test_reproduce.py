@@ -176,3 +176,35 @@ def test_buffer_size_overrides_the_presets_replay_capacity_alone():
         "pymarl", algo="qmix", env="smac:1c3s5z", seeds=4, total_steps=2_050_000, buffer_size=2500
     )
     assert preset("pymarl", algo="qmix", env="smac:1c3s5z").buffer_size == 5000
+
+
+def test_curve_statistics_are_each_seeds_final_and_mean_level():
+    rows = [
+        {"seed": "0", "env_steps": "0", "eval_win_rate": "0.0"},
+        {"seed": "0", "env_steps": "100", "eval_win_rate": "1.0"},
+        {"seed": "0", "env_steps": "300", "eval_win_rate": "1.0"},
+        {"seed": "1", "env_steps": "0", "eval_win_rate": "0.0"},
+        {"seed": "1", "env_steps": "290", "eval_win_rate": "0.5"},
+        {"seed": "1", "env_steps": "150", "eval_win_rate": ""},  # a row without evaluation
+    ]
+    st = driver.curve_statistics(rows, "eval_win_rate")
+    # seed 0: area 0.5*100 + 1*200 = 250 over 300 steps; seed 1: 0.25*290 over 290.
+    assert st["auc_per_seed"] == pytest.approx([250 / 300, 0.25])
+    assert st["final_per_seed"] == [1.0, 0.5]
+    assert st["final_mean"] == pytest.approx(0.75) and st["final_std"] == pytest.approx(0.25)
+    assert st["auc_std"] == pytest.approx(abs(250 / 300 - 0.25) / 2)
+    assert st["env_steps"] == 290  # the budget every seed has reached
+
+
+def test_table_prints_the_results_so_far_without_running(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(driver, "run", lambda *a, **k: pytest.fail("--table must not train"))
+    res = tmp_path / "res" / "cooperative_navigation"
+    res.mkdir(parents=True)
+    write_metrics(res / "vdn.csv", "vdn", range(0, 3), 50)
+    main(tmp_path, "--table")
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].startswith("| task | algo | seeds | env steps | final | AUC |")
+    # write_metrics: return -20 + chunk + 0.5 * seed; final at chunk 2: -18, -17.5;
+    # the mean level over chunks 0-2 is the value at chunk 1: -19, -18.5.
+    assert lines[2] == "| cooperative_navigation | vdn | 2 | 100 | -17.75 ± 0.25 | -18.75 ± 0.25 |"
+    assert len(lines) == 3  # vdn_ignt has no metrics yet

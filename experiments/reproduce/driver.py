@@ -209,6 +209,62 @@ def final_summary(rows: list[dict[str, str]], column: str) -> dict[str, Any]:
     }
 
 
+def curve_statistics(rows: list[dict[str, str]], column: str) -> dict[str, Any]:
+    """Each seed's final value and normalised area under its curve of ``column`` against env
+    steps (the trapezoid rule over its evaluations, divided by the steps they span: the
+    curve's mean level), with their mean and standard deviation over seeds (``ddof=0``), and
+    the env steps every seed has reached."""
+    finals, areas, reached = [], [], []
+    for seed in sorted({r["seed"] for r in rows}, key=int):
+        points = sorted(
+            (int(r["env_steps"]), float(r[column]))
+            for r in rows
+            if r["seed"] == seed and r.get(column)
+        )
+        if not points:
+            continue
+        steps, values = np.array(points, dtype=float).T
+        span = steps[-1] - steps[0]
+        area = np.sum(np.diff(steps) * (values[1:] + values[:-1]) / 2)
+        finals.append(values[-1])
+        areas.append(area / span if span > 0 else values[-1])
+        reached.append(int(steps[-1]))
+    if not finals:
+        return {"seeds": 0}
+    return {
+        "seeds": len(finals),
+        "env_steps": min(reached),
+        "final_mean": float(np.mean(finals)),
+        "final_std": float(np.std(finals)),
+        "auc_mean": float(np.mean(areas)),
+        "auc_std": float(np.std(areas)),
+        "final_per_seed": [float(v) for v in finals],
+        "auc_per_seed": [float(v) for v in areas],
+    }
+
+
+def markdown_table(exp: Experiment, runs: list[RunSpec], results: Path) -> str:
+    """The final and area-under-curve table of every selected run with metrics in
+    ``results`` (mean ± std over seeds), one row per run."""
+    lines = [
+        "| task | algo | seeds | env steps | final | AUC |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for spec in runs:
+        path = results / spec.task.name / f"{spec.algo}.csv"
+        if not path.is_file():
+            continue
+        st = curve_statistics(read_rows(path), metric_for(spec.task.env))
+        if not st["seeds"]:
+            continue
+        lines.append(
+            f"| {spec.task.name} | {spec.algo} | {st['seeds']} | {st['env_steps']:,} | "
+            f"{st['final_mean']:.2f} ± {st['final_std']:.2f} | "
+            f"{st['auc_mean']:.2f} ± {st['auc_std']:.2f} |"
+        )
+    return "\n".join(lines)
+
+
 def merge_task(task: Task, algos: list[str], results: Path) -> Path | None:
     """Every algorithm's metrics of ``task`` in one ``all_metrics.csv``; None if none yet."""
     rows = []
@@ -315,6 +371,11 @@ def build_parser(exp: Experiment, description: str) -> argparse.ArgumentParser:
         help="where each run's metrics.csv and each task's plot go",
     )
     p.add_argument("--estimate", action="store_true", help="print the hours; run nothing")
+    p.add_argument(
+        "--table",
+        action="store_true",
+        help="print the final and area-under-curve table of the results so far; run nothing",
+    )
     p.add_argument("--hours-table", default=str(BENCH_RESULTS / "hours.json"))
     p.add_argument("--mpe-rates", default=str(BENCH_RESULTS / "mpe_rates.json"))
     return p
@@ -363,11 +424,16 @@ def main(experiment: str, description: str, argv: list[str] | None = None) -> in
         print(json.dumps(estimate(runs, table), indent=1))
         return 0
     out, results = Path(args.out), Path(args.results)
+    if args.table:
+        print(markdown_table(exp, runs, results))
+        return 0
     summary: dict[str, dict[str, Any]] = {}
     for spec in runs:
         status = execute(spec, out, results)
         rows = read_rows(results / spec.task.name / f"{spec.algo}.csv")
-        row = {"status": status} | final_summary(rows, metric_for(spec.task.env))
+        metric = metric_for(spec.task.env)
+        row = {"status": status} | final_summary(rows, metric)
+        row["curve"] = curve_statistics(rows, metric)
         for column in exp.extra_metrics:
             row[column] = final_summary(rows, column)
         summary.setdefault(spec.task.name, {})[spec.algo] = row
