@@ -34,6 +34,7 @@ CHOICES: dict[str, tuple] = {
     "transform": ("ignt", "identity"),
     "transform_order": ("forward", "reverse", "alternate"),
     "transform_trunk": ("separate", "shared"),
+    "actor_torso": ("own", "critic"),
     "execute": ("decentralised", "transformed"),
     "critics": (0, 1, 2),
     "fop_soft_values": ("all", "available"),
@@ -114,14 +115,18 @@ class Config:
     # over its own actions), "sample" (Eq. 16, one joint sample, the score function) or
     # "sample_baseline" (Eq. 16 with a baseline that needs no per-agent alternatives).
     actor_estimator: str = "exact"
+    # The actors' recurrent torso (IGNT-MAC): "own" (a recurrent network of their own) or
+    # "critic" (a policy head on the first critic's recurrent features, held fixed for the
+    # actor loss: one recurrent pass fewer forward and backward per update)
+    actor_torso: str = "own"
     transform: str = "ignt"  # "ignt" or "identity"; set by the algo name unless given
     transform_passes: int = 1
     # width of g_i and h_i; 0: the narrowest power of two wider than their input, at least 64
     # (transforms.default_hidden: 64 on MPE, 128 on smac:8m, 256 on MMM2)
     transform_hidden: int = 0
     transform_order: str = "forward"
-    # "separate": g_i and h_i are two MLPs; "shared": one trunk, two output layers (about
-    # half the transform's work; experiments/bench/transform_cost.py measures it)
+    # "separate": g_i and h_i are two MLPs; "shared": one trunk, two output layers (half
+    # the transform's multiplies; experiments/bench/mac_cost.py measures it)
     transform_trunk: str = "separate"
     transform_condition_on_state: bool = False
     # "decentralised": the env executes each agent's own u_i (CTDE, the default); "transformed":
@@ -277,6 +282,15 @@ def _validate(c: Config) -> None:
         "transform_order",
         c.transform_order,
         "'forward', 'reverse' or 'alternate'",
+    )
+    _check(
+        c.actor_torso in CHOICES["actor_torso"], "actor_torso", c.actor_torso, "'own' or 'critic'"
+    )
+    _check(
+        c.actor_torso == "own" or c.family == "mac",
+        "actor_torso",
+        c.actor_torso,
+        "'own' for a value-based method or FOP ('critic' is IGNT-MAC's, X_ignt and X_mac)",
     )
     _check(
         c.transform_trunk in CHOICES["transform_trunk"],

@@ -7,8 +7,9 @@ Layout inside a run directory::
 Each file is flax msgpack (never pickle) of ``{"format", "env_steps", "env", "config",
 "params"}``: ``config`` is the run's config as JSON text, ``params`` the acting subtree of the
 learner's parameters for every seed of the run (leading seed axis ``[S, ...]``): the agent
-Q-network (``"agent"``) of VDN / QMIX / QTRAN, the actor (``"actor"``) of FOP and IGNT-MAC.
-Critics, mixers, transforms, target copies, optimiser states and the replay are left out: a
+Q-network (``"agent"``) of VDN / QMIX / QTRAN, the actor (``"actor"``) of FOP and IGNT-MAC
+(with ``actor_torso: critic``, the actors' head and the critics' recurrent encoders, the
+torso it reads). Critics' other parts, mixers, transforms, target copies, optimiser states and the replay are left out: a
 policy acts from per-agent observations only (CTDE's decentralised execution).
 
 ``load_policy(run_dir)`` gives a :class:`Policy` that acts with the algorithm's own ``act``
@@ -48,10 +49,16 @@ POLICY_DIR = "policies"
 _POLICY_RE = re.compile(r"^policy_(\d{9,})\.msgpack$")
 
 
-def acting_key(config: Config) -> str:
-    """The subtree of the learner's params that ``act`` reads: ``"agent"`` (value-based) or
-    ``"actor"`` (FOP, IGNT-MAC)."""
-    return "agent" if config.family == "value" else "actor"
+def acting_params(config: Config, params: dict) -> dict:
+    """The subtrees of the learner's ``params`` that ``act`` reads: ``{"agent"}``
+    (value-based), ``{"actor"}`` (FOP, IGNT-MAC), and the critics' recurrent encoders as well,
+    ``{"actor", "critic": {"encoder"}}``, where the actors are a head on the critic's torso
+    (``actor_torso: critic``)."""
+    if config.family == "value":
+        return {"agent": params["agent"]}
+    if config.actor_torso == "critic":
+        return {"actor": params["actor"], "critic": {"encoder": params["critic"]["encoder"]}}
+    return {"actor": params["actor"]}
 
 
 def policy_path(run_dir: str | os.PathLike[str], env_steps: int) -> Path:
@@ -74,14 +81,13 @@ def save_policy(run_dir: str | os.PathLike[str], env_steps: int, config: Config,
     ``os.replace``, via :func:`ignt_jax.io.checkpoint.atomic_write`); ``-> the path``."""
     if isinstance(config, dict):
         config = Config.from_dict(config)
-    key = acting_key(config)
-    acting = jax.tree.map(lambda x: np.asarray(x), jax.device_get(params[key]))
+    acting = jax.tree.map(lambda x: np.asarray(x), jax.device_get(acting_params(config, params)))
     payload = {
         "format": FORMAT_VERSION,
         "env_steps": int(env_steps),
         "env": config.env,
         "config": json.dumps(config.to_dict(), sort_keys=True),
-        "params": {key: serialization.to_state_dict(acting)},
+        "params": serialization.to_state_dict(acting),
     }
     path = policy_path(run_dir, int(env_steps))
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -118,12 +124,11 @@ def load_policy(
     if payload.get("format") != FORMAT_VERSION:
         raise ValueError(f"{path}: policy format {payload.get('format')!r}, expected 1")
     config = Config.from_dict(json.loads(payload["config"]))
-    key = acting_key(config)
-    stacked = payload["params"][key]
+    stacked = payload["params"]
     n_seeds = int(jax.tree.leaves(stacked)[0].shape[0])
     if not 0 <= seed_index < n_seeds:
         raise IndexError(f"{path}: seed_index {seed_index} out of range for {n_seeds} seed(s)")
-    params = {key: jax.tree.map(lambda x: jnp.asarray(x[seed_index]), stacked)}
+    params = jax.tree.map(lambda x: jnp.asarray(x[seed_index]), stacked)
     env = envs.make(config.env, **config.env_params)
     return Policy(
         config=config,
@@ -140,7 +145,8 @@ def load_policy(
 class Policy:
     """One seed's trained agents, acting from per-agent observations.
 
-    ``params`` is the acting subtree (``{"agent": ...}`` or ``{"actor": ...}``), which the
+    ``params`` holds the acting subtrees (``{"agent": ...}``, ``{"actor": ...}``, or the
+    actors' head with the critic's torso, ``{"actor": ..., "critic": {"encoder": ...}}``), which the
     algorithm's ``act`` reads; ``seed`` is the seed that trained it.
     """
 

@@ -1,7 +1,10 @@
 """IGNT-MAC: the soft multi-agent actor-critic with X's critic structure (docs/design.md §6.4).
 
 * Actors: individual stochastic policies ``π_i(u_i|τ_i)`` (shared recurrent network):
-  categorical with available-action masks, or tanh-squashed Gaussian.
+  categorical with available-action masks, or tanh-squashed Gaussian. With ``actor_torso:
+  critic`` they are a head (:class:`PolicyHead`) on the first critic's recurrent features
+  ``z_i``, held fixed for the actor loss, so that the update runs one recurrent network
+  fewer (forward and backward) and acting runs the critic's torso.
 * Critic: ``Q_jt(τ, ũ)`` with ``ũ = F(u)`` (:class:`ignt_jax.nn.transforms.IGNT`, or the
   identity for ``*_mac``): a recurrent encoder gives per-agent features ``z_i``, the utility
   ``Q_i(z_i, ũ_i)`` is evaluated at the *transformed* action, and X's mixer combines them.
@@ -50,6 +53,7 @@ from ignt_jax.config import Config, ConfigError
 from ignt_jax.nn.losses import critics_td_loss, masked_mean, qtran_losses
 from ignt_jax.nn.mixers import soft_value
 from ignt_jax.nn.networks import (
+    PolicyHead,
     RecurrentAgent,
     Utility,
     agent_inputs,
@@ -70,7 +74,7 @@ Array = jax.Array
 class MACNets:
     """The modules of IGNT-MAC (parameters live in separate subtrees, see :func:`init_params`)."""
 
-    actor: RecurrentAgent
+    actor: RecurrentAgent | PolicyHead  # PolicyHead: the actors share the critic's torso
     encoder: RecurrentAgent
     utility: Utility
     transform: IGNT
@@ -80,6 +84,11 @@ class MACNets:
     action_width: int  # one-hot width (discrete) or action_dim (continuous)
     condition_on_state: bool
     soft_values_over_available: bool = False  # FOP's V_i over available actions, not all
+
+    @property
+    def actor_on_critic(self) -> bool:
+        """The actors are a head on the first critic's recurrent features (``actor_torso``)."""
+        return isinstance(self.actor, PolicyHead)
 
 
 @struct.dataclass
@@ -113,8 +122,9 @@ def make_nets(config: Config, env: Env) -> MACNets:
             "one-hot joint action to real vectors, which a discrete env cannot execute "
             "(continuous actions only)"
         )
+    own = config.actor_torso == "own"
     return MACNets(
-        actor=RecurrentAgent(config.hidden_dim, actor_out),
+        actor=(RecurrentAgent if own else PolicyHead)(config.hidden_dim, actor_out),
         encoder=RecurrentAgent(config.hidden_dim, config.hidden_dim),
         utility=Utility(config.hidden_dim),
         transform=IGNT(
@@ -160,10 +170,14 @@ def init_params(nets: MACNets, key: Array, obs_dim: int, state_dim: int, n_criti
     critics = jax.vmap(lambda k: init_critic(nets, k, obs_dim, state_dim))(
         jax.random.split(key_critics, n_critics)
     )
-    return {
-        "actor": nets.actor.init(
+    if nets.actor_on_critic:
+        actor = nets.actor.init(key_actor, jnp.zeros((1, n, nets.encoder.out_dim)))
+    else:
+        actor = nets.actor.init(
             key_actor, jnp.zeros((1, n, hdim)), jnp.zeros((1, n, obs_dim + w + n))
-        ),
+        )
+    return {
+        "actor": actor,
         "critic": critics,
         "log_alpha": jnp.zeros(()),
     }
@@ -272,9 +286,13 @@ def make_actor_act(nets: MACNets):
 
     def act(params, hidden, obs, last_action, avail, key, t_env, explore: bool):
         del t_env
-        hidden, out = agent_step(
-            nets.actor, params["actor"], hidden, agent_inputs(obs, last_action)
-        )
+        inputs = agent_inputs(obs, last_action)
+        if nets.actor_on_critic:  # the first critic's torso, the actors' head on its features
+            encoder = jax.tree.map(lambda x: x[0], params["critic"]["encoder"])
+            hidden, features = agent_step(nets.encoder, encoder, hidden, inputs)
+            out = nets.actor.apply(params["actor"], features)
+        else:
+            hidden, out = agent_step(nets.actor, params["actor"], hidden, inputs)
         if explore:
             actions, _, _ = policy_sample(nets, key, out, avail)
         else:
@@ -405,11 +423,14 @@ def mac_losses(
     alpha = jax.lax.stop_gradient(temperature(alpha_schedule, params["log_alpha"], t_env))
     inputs = episode_inputs(ep)  # [T+1, B, N, in]
     h0 = jnp.zeros((B, n, hdim))
-    actor_out, _ = unroll(nets.actor, params["actor"], inputs, h0)  # [T+1, B, N, out]
-    actor_out_sg = jax.lax.stop_gradient(actor_out)
     encode = jax.vmap(lambda encoder: unroll(nets.encoder, encoder, inputs, h0)[0])
     feats = encode(params["critic"]["encoder"])  # [C, T+1, B, N, H]
     target_feats = encode(target_critic["encoder"])
+    if nets.actor_on_critic:  # the critic loss alone trains the shared torso
+        actor_out = nets.actor.apply(params["actor"], jax.lax.stop_gradient(feats[0]))
+    else:
+        actor_out, _ = unroll(nets.actor, params["actor"], inputs, h0)  # [T+1, B, N, out]
+    actor_out_sg = jax.lax.stop_gradient(actor_out)
     mask = ep.mask.astype(jnp.float32)
     avail = ep.avail
 

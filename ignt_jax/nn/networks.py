@@ -35,6 +35,19 @@ class RecurrentAgent(nn.Module):
         return h, nn.Dense(self.out_dim, name="head")(z)
 
 
+class PolicyHead(nn.Module):
+    """Dense -> ReLU -> Dense on recurrent features: ``[..., F] -> [..., out]`` (the actors'
+    head when they share the critic's recurrent torso)."""
+
+    hidden_dim: int
+    out_dim: int
+
+    @nn.compact
+    def __call__(self, features: Array) -> Array:
+        z = nn.relu(nn.Dense(self.hidden_dim, name="embed")(features))
+        return nn.Dense(self.out_dim, name="head")(z)
+
+
 class ConcatDense(nn.Module):
     """``Dense(features ‖ action)`` computed as ``features @ K_f + action @ K_a + b``.
 

@@ -1,10 +1,11 @@
-"""What the transform costs: X; X_ignt at the default width and at ``--narrow``, each with
-separate g/h trunks and with a shared one (``transform_trunk``); and X_mac (the same
-actor-critic with the identity transform), compiled in one child process and their chunks
-timed in turn (``ignt_speed``'s worker). Prints JSON: each variant's env-steps/s per round and
-the median over rounds of its rate over X's in the same round.
+"""What IGNT-MAC's parts cost against X: the actor-critic without the transform (X_mac), with
+its actors on their own recurrent network or on the critic's (``actor_torso``); X_ignt at
+the default transform width and at ``--narrow``, with separate g/h trunks or a shared one
+(``transform_trunk``). All compiled in one child process and their chunks timed in turn
+(``ignt_speed``'s worker). Prints JSON: each variant's env-steps/s per round and the median
+over rounds of its rate over X's in the same round.
 
-    python experiments/bench/transform_cost.py --env smac:8m --algo vdn
+    python experiments/bench/mac_cost.py --env smac:8m --algo vdn
 """
 
 from __future__ import annotations
@@ -42,15 +43,22 @@ def main(argv: list[str] | None = None) -> int:
         )
 
     x, est = args.algo, {"actor_estimator": args.estimator}
+    narrow, torso, shared = (
+        {"transform_hidden": args.narrow},
+        {"actor_torso": "critic"},
+        {"transform_trunk": "shared"},
+    )
     variants = {
         x: fields(x),
-        f"{x}_ignt": fields(f"{x}_ignt", **est),
-        f"{x}_ignt:width{args.narrow}": fields(f"{x}_ignt", transform_hidden=args.narrow, **est),
-        f"{x}_ignt:shared": fields(f"{x}_ignt", transform_trunk="shared", **est),
-        f"{x}_ignt:shared,width{args.narrow}": fields(
-            f"{x}_ignt", transform_trunk="shared", transform_hidden=args.narrow, **est
-        ),
         f"{x}_mac": fields(f"{x}_mac", **est),
+        f"{x}_mac:critic-torso": fields(f"{x}_mac", **torso, **est),
+        f"{x}_ignt": fields(f"{x}_ignt", **est),
+        f"{x}_ignt:width{args.narrow}": fields(f"{x}_ignt", **narrow, **est),
+        f"{x}_ignt:shared,width{args.narrow}": fields(f"{x}_ignt", **shared, **narrow, **est),
+        f"{x}_ignt:critic-torso": fields(f"{x}_ignt", **torso, **est),
+        f"{x}_ignt:critic-torso,shared,width{args.narrow}": fields(
+            f"{x}_ignt", **torso, **shared, **narrow, **est
+        ),
     }
     result = run_worker(
         {"variants": variants, "rounds": args.rounds, "warmup": args.warmup}, args.timeout
