@@ -21,7 +21,7 @@ from tests.test_algorithms_smoke import SMALL, check_metrics, train_two_chunks
 SHARED = dict(SMALL, actor_torso="critic")
 
 
-@pytest.mark.parametrize("algo", ["vdn_ignt", "fop_mac"])
+@pytest.mark.parametrize("algo", ["vdn_ignt", pytest.param("fop_mac", marks=pytest.mark.slow)])
 def test_actors_on_the_critic_torso_train(algo):
     config = Config(algo=algo, env="mpe:cooperative_navigation", **SHARED)
     check_metrics(train_two_chunks(config))
@@ -39,15 +39,16 @@ def test_the_actor_loss_moves_the_head_and_not_the_shared_encoder():
     )
     nets, hyper = make_nets(config, env), loss_hyperparameters(config, env)
 
-    def part(params, name):
+    def parts(params):
         _, metrics = mac_losses(
             nets, params, learner.target_params["critic"], time_major(episodes),
             jax.random.key(2), jnp.int32(0), **hyper,
         )  # fmt: skip
-        return metrics[name]
+        return jnp.stack([metrics["actor_loss"], metrics["critic_loss"]])
 
-    actor_grads = jax.grad(part)(learner.params, "actor_loss")
-    critic_grads = jax.grad(part)(learner.params, "critic_loss")
+    grads = jax.jit(jax.jacrev(parts))(learner.params)  # leaves [2, ...]: actor, critic loss
+    actor_grads = jax.tree.map(lambda g: g[0], grads)
+    critic_grads = jax.tree.map(lambda g: g[1], grads)
     encoder = lambda g: jax.tree.leaves(g["critic"]["encoder"])  # noqa: E731
     assert all(float(jnp.abs(x).max()) == 0.0 for x in encoder(actor_grads))
     assert max(float(jnp.abs(x).max()) for x in jax.tree.leaves(actor_grads["actor"])) > 0

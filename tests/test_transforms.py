@@ -20,6 +20,11 @@ CASES = [
 ]
 
 
+# Every case with separate g/h trunks, two with a shared one (the trunk changes only how g
+# and h are computed, not the flow around them).
+TRUNK_CASES = [(*c, False) for c in CASES] + [(*c, True) for c in CASES[1:3]]
+
+
 def _random_params(module, seed, u, cond, scale=1.0):
     """Random weights of the module's shapes, drawn with numpy: the real init has zero output
     layers (F starts as the identity), and numpy keeps the tests free of PRNG compiles."""
@@ -49,8 +54,7 @@ def _setup(n, d, passes, order, cond_dim, batch=(), seed=0, hidden=16, shared_tr
     return module, params, u, cond
 
 
-@pytest.mark.parametrize("shared_trunk", [False, True])
-@pytest.mark.parametrize("n,d,passes,order,cond_dim", CASES)
+@pytest.mark.parametrize("n,d,passes,order,cond_dim,shared_trunk", TRUNK_CASES)
 def test_det_one_inverse_and_log_det(n, d, passes, order, cond_dim, shared_trunk):
     """|det J| = 1 (jacfwd), inverse(forward(u)) = u, forward(inverse(u)) = u, log_det = 0."""
     module, params, u, cond = _setup(
@@ -296,8 +300,7 @@ def test_vdn_critic_with_ignt_represents_the_matrix_game():
     assert mse[True] > 40.0
 
 
-@pytest.mark.parametrize("shared_trunk", [False, True])
-@pytest.mark.parametrize("n,d,passes,order,cond_dim", CASES)
+@pytest.mark.parametrize("n,d,passes,order,cond_dim,shared_trunk", TRUNK_CASES)
 def test_onehot_row_gathers_equal_the_matmuls(n, d, passes, order, cond_dim, shared_trunk):
     """``index`` (u = one_hot(index)): the first pass gathers first-layer rows for the slots it
     has not changed yet; ``F(u)``, ``log_det`` and every parameter's gradient are those of
