@@ -56,6 +56,17 @@ def random_level(run_dirs, metric: str, episodes: int = RANDOM_EPISODES, seed: i
     return float(result[key])
 
 
+# The columns --metric draws: the evaluations, the training episodes and QTRAN's gap (Fig. 1c).
+PLOTTABLE = (
+    "eval_return",
+    "eval_win_rate",
+    "eval_return_transformed",
+    "train_return",
+    "train_win_rate",
+    "qtran_gap",
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m ignt_jax.plot",
@@ -66,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--metric",
         default="eval_return",
-        choices=("eval_return", "eval_win_rate", "eval_return_transformed", "train_return"),
+        choices=PLOTTABLE,
         help="the column to plot (default: eval_return)",
     )
     parser.add_argument(

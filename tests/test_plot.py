@@ -131,3 +131,19 @@ def test_random_auto_measures_the_runs_env(tmp_path):
     with pytest.raises(ValueError, match="different envs"):
         random_level(runs, "eval_return")
     assert main([str(runs[0]), "--out", str(tmp_path / "f.png"), "--random", "auto"]) == 0
+
+
+def test_cli_draws_qtrans_gap_skipping_the_untrained_row(tmp_path):
+    run = tmp_path / "qtran"
+    w = MetricsWriter(run)
+    for chunk in range(4):
+        for s in range(2):  # chunk 0, the untrained evaluation, logs no training metric
+            gap = None if chunk == 0 else 0.1 * chunk + 0.01 * s
+            w.write({"algo": "qtran", "seed": s, "chunk": chunk, "env_steps": 1000 * chunk,
+                     "eval_return": 0.0, "qtran_gap": gap})  # fmt: skip
+    (run / "config.json").write_text(json.dumps({"algo": "qtran", "env": "smac:3s_vs_5z"}))
+    out = tmp_path / "gap.png"
+    assert main([str(run), "--metric", "qtran_gap", "--out", str(out)]) == 0
+    assert Image.open(out).size[0] > 0
+    steps, _ = seed_curves(read_csv_rows(run / "metrics.csv"), "qtran_gap")["0"]
+    assert list(steps) == [1000, 2000, 3000]

@@ -37,6 +37,7 @@ AXIS_LABELS = {
     "train_return": "training episode return",
     "train_win_rate": "training win rate",
     "loss": "loss",
+    "qtran_gap": "QTRAN's gap, mean |Q_jt − Σ_i Q_i|",
 }
 WIN_RATE = "eval_win_rate"
 
