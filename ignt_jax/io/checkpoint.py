@@ -113,18 +113,29 @@ def _leaf_to_numpy(path: str, leaf: Any) -> np.ndarray | None:
 
 def atomic_write(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` so readers see either the old file or the whole new one."""
+    _replace_atomically(path, lambda f: f.write(data))
+
+
+def _replace_atomically(path: Path, write: Callable[[Any], Any], before_commit=None) -> Any:
+    """``write(file)`` into a temp file beside ``path``, fsynced, then ``os.replace``d onto
+    ``path`` (the commit), so readers see the old file or the whole new one; ``before_commit
+    (write's result)`` runs between the two. The temp file is removed if anything fails.
+    ``-> write's result``."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         os.fchmod(fd, 0o666 & ~_UMASK)  # as open() would create it (mkstemp makes it 0600)
         with os.fdopen(fd, "wb") as f:
-            f.write(data)
+            result = write(f)
             f.flush()
             os.fsync(f.fileno())
+        if before_commit is not None:
+            before_commit(result)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     _fsync_dir(path.parent)
+    return result
 
 
 def _fsync_dir(directory: Path) -> None:
@@ -171,15 +182,19 @@ class _Digest:
         self.f.write(data)
 
 
+def _bytes_of(arr: np.ndarray) -> memoryview:
+    return memoryview(arr.reshape(-1).view(np.uint8))
+
+
 def _leaf_pieces(arr: np.ndarray):
     """``arr``'s bytes in C order as memoryviews of at most ``_PIECE_BYTES`` each, without a
     copy of the whole leaf (a replay sliced to its filled slots is a strided view)."""
     if arr.ndim == 0:
-        yield memoryview(np.ascontiguousarray(arr).reshape(1).view(np.uint8))
+        yield _bytes_of(np.ascontiguousarray(arr))
     elif arr.flags.c_contiguous:
-        flat = arr.reshape(-1).view(np.uint8)
-        for at in range(0, flat.size, _PIECE_BYTES):
-            yield memoryview(flat[at : at + _PIECE_BYTES])
+        flat = _bytes_of(arr)
+        for at in range(0, len(flat), _PIECE_BYTES):
+            yield flat[at : at + _PIECE_BYTES]
     else:
         for row in arr:
             yield from _leaf_pieces(row)
@@ -261,22 +276,12 @@ def save_checkpoint(
         f.write(digest)
         return digest.hex()
 
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o666 & ~_UMASK)
-        with os.fdopen(fd, "wb") as f:
-            digest = write_body(f)
-            f.flush()
-            os.fsync(f.fileno())
+    def write_sidecar(digest: str) -> None:  # first: the checkpoint's rename is the commit
         sidecar = {"format": FORMAT_VERSION, "step": step, "sha256": digest,
                    "compression": compression, "metadata": dict(metadata)}  # fmt: skip
-        # sidecar first: the msgpack's rename is the commit
         atomic_write(_sidecar_path(path), json.dumps(sidecar, indent=2, sort_keys=True).encode())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    _fsync_dir(directory)
+
+    _replace_atomically(path, write_body, before_commit=write_sidecar)
     _prune(directory, step, keep)
     return path
 
@@ -365,10 +370,6 @@ class _LeafStream:
             pos += take
 
 
-def _bytes_of(arr: np.ndarray) -> memoryview:
-    return memoryview(arr.reshape(-1).view(np.uint8))
-
-
 class _Stored:
     """A verified checkpoint: its typed keys, its leaves' specs (flat paths) and their reads.
 
@@ -396,8 +397,10 @@ class _Stored:
         return _LeafStream(f, offset, length, self.compression)
 
     def read(self, leaf: str) -> np.ndarray | None:
-        if self.arrays is not None or self.specs[leaf] is None:
-            return None if self.specs[leaf] is None else self.arrays[leaf]
+        if self.arrays is not None:
+            return self.arrays[leaf]
+        if self.specs[leaf] is None:
+            return None
         dtype, shape, _, _ = self.specs[leaf]
         out = np.empty(shape, dtype)
         with open(self.path, "rb") as f:
@@ -411,19 +414,19 @@ class _Stored:
         if len(shape) < 2:
             yield (), self.read(leaf)
             return
-        whole = self.arrays[leaf] if self.arrays is not None else None
         row = int(np.prod(shape[2:], dtype=np.int64)) * np.dtype(dtype).itemsize
         m = max(1, _PIECE_BYTES // max(row, 1))
+        blocks = [(i, j) for i in range(shape[0]) for j in range(0, shape[1], m)]
+        if self.arrays is not None:
+            for i, j in blocks:
+                yield (i, j), self.arrays[leaf][i, j : j + m]
+            return
         with open(self.path, "rb") as f:
-            stream = None if whole is not None else self._stream(f, leaf)
-            for i in range(shape[0]):
-                for j in range(0, shape[1], m):
-                    if whole is not None:
-                        yield (i, j), whole[i, j : j + m]
-                        continue
-                    block = np.empty((min(m, shape[1] - j), *shape[2:]), dtype)
-                    self._guarded(lambda b=block: stream.read_into(_bytes_of(b)))
-                    yield (i, j), block
+            stream = self._stream(f, leaf)
+            for i, j in blocks:
+                block = np.empty((min(m, shape[1] - j), *shape[2:]), dtype)
+                self._guarded(lambda b=block: stream.read_into(_bytes_of(b)))
+                yield (i, j), block
 
     def _guarded(self, read) -> None:
         try:
