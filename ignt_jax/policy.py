@@ -9,8 +9,9 @@ Each file is flax msgpack (never pickle) of ``{"format", "env_steps", "env", "co
 learner's parameters for every seed of the run (leading seed axis ``[S, ...]``): the agent
 Q-network (``"agent"``) of VDN / QMIX / QTRAN, the actor (``"actor"``) of FOP and IGNT-MAC
 (with ``actor_torso: critic``, the actors' head and the critics' recurrent encoders, the
-torso it reads). Critics' other parts, mixers, transforms, target copies, optimiser states and the replay are left out: a
-policy acts from per-agent observations only (CTDE's decentralised execution).
+torso it reads). The critics' other parts, mixers, transforms, target copies, optimiser
+states and the replay are left out: a policy acts from per-agent observations only (CTDE's
+decentralised execution).
 
 ``load_policy(run_dir)`` gives a :class:`Policy` that acts with the algorithm's own ``act``
 (``ignt_jax.algos.base.ActFn``), greedy by default: argmax Q for value-based methods, the

@@ -280,6 +280,13 @@ def policy_mode(nets: MACNets, out: Array, avail: Array) -> tuple[Array, Array]:
     return mean, mean
 
 
+def first_critic(params: dict) -> dict:
+    """Critic 0 of the ``C`` critics stacked in ``params["critic"]`` (what acting reads of
+    them: its encoder for ``actor_torso: critic``, its transform for ``execute:
+    transformed``)."""
+    return jax.tree.map(lambda x: x[0], params["critic"])
+
+
 def make_actor_act(nets: MACNets):
     """The ``act`` of an actor-critic (see ``ignt_jax.algos.base.ActFn``): decentralised
     execution, each agent's own action from its own policy."""
@@ -288,7 +295,7 @@ def make_actor_act(nets: MACNets):
         del t_env
         inputs = agent_inputs(obs, last_action)
         if nets.actor_on_critic:  # the first critic's torso, the actors' head on its features
-            encoder = jax.tree.map(lambda x: x[0], params["critic"]["encoder"])
+            encoder = first_critic(params)["encoder"]
             hidden, features = agent_step(nets.encoder, encoder, hidden, inputs)
             out = nets.actor.apply(params["actor"], features)
         else:
@@ -308,7 +315,7 @@ def make_transformed_execution(nets: MACNets):
     rollout squashes it as it squashes ``u``). Continuous actions only."""
 
     def execute(params, state, actions):
-        first = jax.tree.map(lambda x: x[0], params["critic"]["transform"])
+        first = first_critic(params)["transform"]
         cond = state if nets.condition_on_state else None
         u_tilde, _ = nets.transform.apply(first, actions, cond)
         return u_tilde
