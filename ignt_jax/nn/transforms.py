@@ -20,9 +20,10 @@ tanh. Their weights are stacked (``[passes, N, 2, ...]``, the axis of size 2 bei
 With ``shared_trunk`` they share the two hidden layers and keep their own output layers (one
 network with outputs ``s`` and ``t``, as RealNVP's coupling layers compute them): half the
 multiplies per bijection, and the determinant stays 1 (``g`` is still centred). The sequence
-of bijections runs under one ``lax.scan``, so compile time does not grow with ``N * passes``. Initialisation: hidden layers LeCun-normal, the **output layers zero**, so ``F``
-starts as the exact identity (the X+IGNT critic starts equal to X's) and training moves it away;
-gradients reach the output layers at once (as in Glow's / RealNVP's zero-initialised couplings).
+of bijections runs under one ``lax.scan``, so compile time does not grow with ``N * passes``.
+Initialisation: hidden layers LeCun-normal, the **output layers zero**, so ``F`` starts as the
+exact identity (the X+IGNT critic starts equal to X's) and training moves it away; gradients
+reach the output layers at once (as in Glow's / RealNVP's zero-initialised couplings).
 For the paper's "wider than their input" choose ``hidden >= (N - 1) * d + cond_dim``.
 """
 
