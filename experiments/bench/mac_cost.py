@@ -18,9 +18,8 @@ if __name__ == "__main__" and not __package__:
 
 import argparse
 import json
-import statistics
 
-from experiments.bench.ignt_speed import fields_for, run_worker
+from experiments.bench.ignt_speed import fields_for, paired_ratio, run_worker
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,11 +65,10 @@ def main(argv: list[str] | None = None) -> int:
     if "error" in result:
         print(json.dumps(result))
         return 1
-    base = result[x]["rates"]
     report = {
         name: {
             "steps_per_s": [round(r, 1) for r in run["rates"]],
-            "ratio": round(statistics.median(a / b for a, b in zip(run["rates"], base)), 3),
+            "ratio": round(paired_ratio(run, result[x]), 3),
             "compile_s": run["compile_s"],
         }
         for name, run in result.items()
