@@ -478,19 +478,30 @@ ROW_IDS = ("algo", "seed", "chunk")  # the first columns of every metrics row
 
 
 def logged(name: str, has_win: bool) -> bool:
-    """Whether a chunk metric is written: win rates only for envs that report wins."""
-    return has_win or not name.endswith("win_rate")
+    """Whether a chunk metric is written: win rates only for envs that report wins, and not
+    ``evaluated`` (it says which rows hold ``eval_*`` values; the others leave them empty)."""
+    return name != "evaluated" and (has_win or not name.endswith("win_rate"))
+
+
+def evaluated_seeds(metrics: dict[str, np.ndarray], n_seeds: int) -> np.ndarray:
+    """``[seeds]`` bool: which seeds ran a greedy test in this chunk (every seed where the
+    metrics carry no ``evaluated``, as the untrained evaluation's)."""
+    if "evaluated" not in metrics:
+        return np.ones(n_seeds, dtype=bool)
+    return np.asarray(metrics["evaluated"], dtype=bool)
 
 
 def chunk_rows(
     metrics: dict[str, np.ndarray], seeds: list[int], chunk: int, algo: str, has_win: bool
 ) -> list[dict[str, Any]]:
-    """One row per seed: identifiers first, then every scalar metric."""
+    """One row per seed: identifiers first, then every scalar metric; a seed's ``eval_*``
+    metrics only where it ran a test in this chunk (:func:`evaluated_seeds`)."""
+    tested = evaluated_seeds(metrics, len(seeds))
     rows = []
     for k, seed in enumerate(seeds):
         row: dict[str, Any] = dict(zip(ROW_IDS, (algo, seed, chunk)))
         for name, value in metrics.items():
-            if logged(name, has_win):
+            if logged(name, has_win) and (tested[k] or not name.startswith("eval_")):
                 row[name] = np.asarray(value)[k].item()
         rows.append(row)
     return rows
@@ -500,12 +511,17 @@ def progress(
     chunk: int, total_steps: int, metrics: dict[str, np.ndarray], clock: _Clock, has_win: bool
 ) -> None:
     steps = int(np.min(metrics["env_steps"]))  # the slowest seed's real env steps
-    ret = float(np.mean(metrics["eval_return"]))
-    win = f"  win rate {float(np.mean(metrics['eval_win_rate'])):.2f}" if has_win else ""
+    tested = evaluated_seeds(metrics, len(np.asarray(metrics["env_steps"])))
+    test = ""
+    if tested.any():  # the mean over the seeds that ran a greedy test in this chunk
+        test = f"  eval return {float(np.mean(np.asarray(metrics['eval_return'])[tested])):.2f}"
+        if has_win:
+            win_rate = float(np.mean(np.asarray(metrics["eval_win_rate"])[tested]))
+            test += f"  win rate {win_rate:.2f}"
     bar = "#" * min(30, int(30 * steps / total_steps))
     print(
-        f"[{bar:<30}] chunk {chunk}  env steps {steps}/{total_steps}  eval return {ret:.2f}"
-        f"{win}  ({_duration(clock.elapsed())}, ETA {clock.eta(steps)})",
+        f"[{bar:<30}] chunk {chunk}  env steps {steps}/{total_steps}{test}"
+        f"  ({_duration(clock.elapsed())}, ETA {clock.eta(steps)})",
         flush=True,
     )
 

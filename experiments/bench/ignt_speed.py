@@ -19,8 +19,9 @@ Prints one JSON object (``--out FILE`` also writes it).
   short (random policies), and the update's cost per env step grows as episodes shorten
   (updates are per episode, and each runs over the padded episode limit).
 
-Chunks include one evaluation of ``eval_episodes`` (8 here) greedy episodes each, as every
-training chunk does. The CPU may be shared: ``os.getloadavg()`` is recorded with each group,
+Chunks include the training's greedy tests of ``eval_episodes`` (8 here) episodes where one
+is due, as every training chunk does (at each multiple of ``eval_interval`` env steps, set to
+the chunk's full-length step count: every chunk on MPE, some on SMAC). The CPU may be shared: ``os.getloadavg()`` is recorded with each group,
 and medians are reported.
 
     python experiments/bench/ignt_speed.py --out ignt_speed.json

@@ -110,7 +110,7 @@ def worker(fields: dict[str, Any]) -> dict[str, Any]:
         "train_s": sum(chunk_s),
         "env_steps_per_s": sum(chunk_steps[steady]) / steady_s,
         "env_steps_per_s_all_chunks": done_steps / sum(chunk_s),
-        "final_eval_return": float(np.mean(metrics["eval_return"])),
+        "final_eval_return": float(np.nanmean(metrics["eval_return"])),  # NaN: no test
         "worker_maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
 

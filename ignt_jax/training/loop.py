@@ -4,9 +4,9 @@
 chunk of ``iterations`` iterations under ``lax.scan`` — roll out ``n_envs`` episodes, insert
 them into the replay, take ``updates_per_iteration`` gradient steps once the replay holds a
 batch, refresh the target parameters every ``target_update_interval`` episodes — followed by
-one greedy evaluation. ``step`` is jitted once; a seed sweep is ``jax.vmap`` over the carry
-(:func:`vmap_seeds`, which names the seed axis). Nothing here knows about files or the command
-line.
+a greedy evaluation when one is due (:func:`evaluation_due`; metric ``evaluated``). ``step``
+is jitted once; a seed sweep is ``jax.vmap`` over the carry (:func:`vmap_seeds`, which names
+the seed axis). Nothing here knows about files or the command line.
 """
 
 from __future__ import annotations
@@ -149,12 +149,16 @@ def make_train(
         )
 
     def step(carry: TrainCarry) -> tuple[TrainCarry, dict[str, Array]]:
+        t_start = carry.t_env
         carry, per_iteration = jax.lax.scan(
             lambda c, _: iteration(algo, config, env, c), carry, None, length=plan.iterations
         )
         key, key_eval = jax.random.split(carry.key)
-        evaluation = evaluate(algo, config, env, carry.learner.params, key_eval, carry.t_env)
-        metrics = chunk_metrics(per_iteration) | evaluation
+        due = evaluation_due(config, t_start, carry.t_env)
+        evaluation = scheduled(
+            due, lambda: evaluate(algo, config, env, carry.learner.params, key_eval, carry.t_env)
+        )
+        metrics = chunk_metrics(per_iteration) | evaluation | {"evaluated": due}
         metrics |= {
             "env_steps": carry.t_env,
             "episodes": carry.episodes,
@@ -164,6 +168,34 @@ def make_train(
         return carry.replace(key=key, chunk=carry.chunk + 1), metrics
 
     return init, step, plan
+
+
+def evaluation_due(config: Config, t_start: Array, t_end: Array) -> Array:
+    """Whether a chunk that took a seed from ``t_start`` to ``t_end`` real env steps ends in a
+    greedy test: when it crossed a multiple of ``eval_interval``, or once the seed has taken
+    ``total_steps`` (so that a run's last chunk holds its final test).
+
+    PyMARL's schedule (``src/run.py`` lines 154 and 183: a test whenever ``t_env`` has moved
+    ``test_interval`` past the last test) with tests at the multiples instead of drifting by
+    each overshoot; a chunk covers about ``eval_interval`` steps or fewer (:func:`make_plan`
+    sizes it for full-length episodes), so where episodes run to their limit every chunk
+    tests, and where they end early (SMAC) only some do.
+    """
+    interval = config.eval_interval
+    return (t_end // interval > t_start // interval) | (t_end >= config.total_steps)
+
+
+def scheduled(due: Array, evaluate_fn: Callable[[], dict[str, Array]]) -> dict[str, Array]:
+    """``evaluate_fn()`` where ``due``, NaN where not. The episodes run only in chunks where
+    some seed is due: ``due``'s maximum over the seeds is shared by all of them, so the
+    ``lax.cond`` on it stays a branch under :func:`vmap_seeds` (seeds not due discard theirs)."""
+    shapes = jax.eval_shape(evaluate_fn)
+
+    def skip():
+        return jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
+
+    metrics = jax.lax.cond(max_over_seeds(due.astype(jnp.int32)) > 0, evaluate_fn, skip)
+    return jax.tree.map(lambda m: jnp.where(due, m, jnp.nan), metrics)
 
 
 def make_untrained_evaluation(
