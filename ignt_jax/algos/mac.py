@@ -30,6 +30,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import jax
@@ -251,6 +252,43 @@ def own_action_values(
     return q_jt_alt, own_q, vs
 
 
+# Every agent's every alternative holds ``[B, N, A, N, width]`` per layer and time step (1c3s5z:
+# 32 x 9 x 15 x 9 x 128 floats, 20 MB); all of an episode's steps at once exceed the memory
+# of 4 seeds on a CPU. :func:`alternatives_over_time` evaluates them a slice of steps at a time,
+# each slice's layers holding at most this many bytes.
+ALTERNATIVES_SLICE_BYTES = 2**28
+
+
+def alternatives_over_time(
+    nets: MACNets,
+    critic: dict,
+    features: Array,
+    u_onehot: Array,
+    state: Array,
+    avail: Array,
+    alpha: Array,
+) -> tuple[Array, Array, Array]:
+    """:func:`own_action_values` on ``[T, B, ...]`` inputs, a slice of time steps at a time
+    (``jax.lax.map``), with no gradient: the same numbers in bounded memory.
+
+    Its two uses take none: FOP's soft values ``V_i`` enter its mixer only through the
+    detached advantage (:class:`ignt_jax.nn.mixers.FOPMixer`), and the exact actor loss
+    reads the alternatives of critics held fixed."""
+    critic, features, u_onehot, state, avail, alpha = jax.lax.stop_gradient(
+        (critic, features, u_onehot, state, avail, alpha)
+    )
+    steps, lead = features.shape[0], features.shape[1:-2]
+    n, a = u_onehot.shape[-2:]
+    width = max(nets.transform.hidden, nets.utility.hidden_dim, nets.action_width)
+    per_step = 4 * math.prod(lead) * n * a * n * width
+    slice_steps = int(min(steps, max(1, ALTERNATIVES_SLICE_BYTES // per_step)))
+    return jax.lax.map(
+        lambda x: own_action_values(nets, critic, *x, alpha),
+        (features, u_onehot, state, avail),
+        batch_size=slice_steps,
+    )
+
+
 # ----- the actors -------------------------------------------------------------------------
 def policy_sample(
     nets: MACNets, key: Array, out: Array, avail: Array
@@ -447,7 +485,7 @@ def mac_losses(
         """One critic's joint value at ``u``, with FOP's soft values where its mixer needs them."""
         vs = None
         if nets.mixer.kind == "fop":
-            _, _, vs = own_action_values(nets, critic, f, u, state, av, alpha)
+            _, _, vs = alternatives_over_time(nets, critic, f, u, state, av, alpha)
         return joint_value(nets, critic, f, u, state, vs)
 
     each_critic = jax.vmap(values, in_axes=(0, 0, None, None, None))  # JointValue, leaves [C, ...]
@@ -507,7 +545,7 @@ def mac_losses(
         def alternatives_q(u_others: Array) -> Array:
             """``min_c`` of every agent's alternatives, the others at ``u_others``: ``[T, B, N, A]``."""
             q_alt = jax.vmap(
-                lambda critic, f: own_action_values(
+                lambda critic, f: alternatives_over_time(
                     nets, critic, f, u_others, ep.state[:-1], avail[:-1], alpha
                 )[0]
             )(critic_sg, feats_sg)

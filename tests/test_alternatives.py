@@ -1,0 +1,74 @@
+"""Every agent's alternatives (FOP's soft values, the exact actor loss) evaluated a slice of time
+steps at a time without gradient (``alternatives_over_time``): the same losses and gradients as
+all steps at once, in memory bounded by ``ALTERNATIVES_SLICE_BYTES``."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ignt_jax.algos import mac
+from ignt_jax.algos.common import episode_inputs
+from ignt_jax.algos.episode import time_major
+from ignt_jax.config import Config
+from ignt_jax.nn.networks import unroll
+from tests.inline_envs import SMALL_NETS, CountdownEnv, learner_and_batch
+from tests.test_actor_estimators import with_random_transform
+
+ENV = CountdownEnv(max_steps=5, terminate_at=None)  # 5 steps: slices of 2 leave a remainder
+
+
+def setup(algo: str, estimator: str):
+    config = Config(algo=algo, env="inline", actor_estimator=estimator, **SMALL_NETS)
+    _, learner, episodes = learner_and_batch(config, ENV)
+    params = with_random_transform(learner.params, jax.random.PRNGKey(3))
+    return config, params, time_major(episodes)
+
+
+def losses_and_grads(config, params, ep):
+    nets, hyper = mac.make_nets(config, ENV), mac.loss_hyperparameters(config, ENV)
+
+    def loss(p):
+        return mac.mac_losses(
+            nets, p, p["critic"], ep, jax.random.PRNGKey(5), jnp.int32(0), **hyper
+        )
+
+    (_, metrics), grads = jax.value_and_grad(loss, has_aux=True)(params)
+    return metrics, grads
+
+
+def all_at_once(nets, critic, features, u, state, avail, alpha):
+    """The reference: every step at once, with the gradient left in."""
+    return mac.own_action_values(nets, critic, features, u, state, avail, alpha)
+
+
+def test_sliced_alternatives_give_the_same_losses_and_gradients(monkeypatch):
+    # FOP's structure with the exact actor loss: both uses (the soft values, the alternatives)
+    config, params, ep = setup("fop_ignt", "exact")
+    # One step's alternatives are 4 x 2 x 3 x 2 x 8 floats (B N A N width) = 1.5 KB: slices of 2.
+    monkeypatch.setattr(mac, "ALTERNATIVES_SLICE_BYTES", 2 * 4 * 4 * 2 * 3 * 2 * 8)
+    sliced_metrics, sliced_grads = losses_and_grads(config, params, ep)
+    monkeypatch.setattr(mac, "alternatives_over_time", all_at_once)
+    metrics, grads = losses_and_grads(config, params, ep)
+    for name in ("loss", "critic_loss", "actor_loss", "q_taken"):
+        np.testing.assert_allclose(sliced_metrics[name], metrics[name], rtol=1e-5, atol=1e-6)
+    flat_sliced, flat = jax.tree.leaves(sliced_grads), jax.tree.leaves(grads)
+    assert any(np.abs(g).max() > 0 for g in flat)  # the comparison is not of zeros
+    for a, b in zip(flat_sliced, flat):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_slices_cover_every_step_with_a_remainder(monkeypatch):
+    config, params, ep = setup("fop_ignt", "sample")
+    nets = mac.make_nets(config, ENV)
+    critic = jax.tree.map(lambda x: x[0], params["critic"])
+    inputs = episode_inputs(ep)
+    h0 = jnp.zeros((inputs.shape[1], ENV.num_agents, config.hidden_dim))
+    features = unroll(nets.encoder, critic["encoder"], inputs, h0)[0][:-1]  # [5, B, N, H]
+    u = jax.nn.one_hot(ep.actions, nets.action_width)
+    args = (nets, critic, features, u, ep.state[:-1], ep.avail[:-1], jnp.float32(0.4))
+    whole = mac.own_action_values(*args)
+    for slice_bytes in (1, 2 * 4 * 4 * 2 * 3 * 2 * 8, 2**40):  # 1 step, 2 steps (2+2+1), all
+        monkeypatch.setattr(mac, "ALTERNATIVES_SLICE_BYTES", slice_bytes)
+        for got, want in zip(mac.alternatives_over_time(*args), whole):
+            assert got.shape == want.shape
+            np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
