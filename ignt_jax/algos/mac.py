@@ -255,8 +255,10 @@ def own_action_values(
 # Every agent's every alternative holds ``[B, N, A, N, width]`` per layer and time step (1c3s5z:
 # 32 x 9 x 15 x 9 x 128 floats, 20 MB); all of an episode's steps at once exceed the memory
 # of 4 seeds on a CPU. :func:`alternatives_over_time` evaluates them a slice of steps at a time,
-# each slice's layers holding at most this many bytes.
-ALTERNATIVES_SLICE_BYTES = 2**28
+# each slice's layer at most this many bytes per seed: on 3s_vs_5z (4 seeds, 250 steps) the
+# compiled chunk of fop_ignt needed 10.2 GB of temporaries with 256 MB slices (the whole
+# episode at once) and 2.2 GB with 16 MB slices (XLA keeps several layers of a slice alive).
+ALTERNATIVES_SLICE_BYTES = 2**24
 
 
 def alternatives_over_time(
