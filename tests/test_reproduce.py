@@ -208,3 +208,7 @@ def test_table_prints_the_results_so_far_without_running(tmp_path, monkeypatch, 
     # the mean level over chunks 0-2 is the value at chunk 1: -19, -18.5.
     assert lines[2] == "| cooperative_navigation | vdn | 2 | 100 | -17.75 ± 0.25 | -18.75 ± 0.25 |"
     assert len(lines) == 3  # vdn_ignt has no metrics yet
+    # --metric names another column: here env_steps (0, 50, 100 for both seeds).
+    main(tmp_path, "--table", "--metric", "env_steps")
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[2] == "| cooperative_navigation | vdn | 2 | 100 | 100.00 ± 0.00 | 50.00 ± 0.00 |"

@@ -243,8 +243,11 @@ def curve_statistics(rows: list[dict[str, str]], column: str) -> dict[str, Any]:
     }
 
 
-def markdown_table(exp: Experiment, runs: list[RunSpec], results: Path) -> str:
-    """The final and area-under-curve table of every selected run with metrics in
+def markdown_table(
+    exp: Experiment, runs: list[RunSpec], results: Path, metric: str | None = None
+) -> str:
+    """The final and area-under-curve table of ``metric`` (default: the task's, the test win
+    rate on SMAC and the greedy return elsewhere) of every selected run with metrics in
     ``results`` (mean ± std over seeds), one row per run."""
     lines = [
         "| task | algo | seeds | env steps | final | AUC |",
@@ -254,7 +257,7 @@ def markdown_table(exp: Experiment, runs: list[RunSpec], results: Path) -> str:
         path = results / spec.task.name / f"{spec.algo}.csv"
         if not path.is_file():
             continue
-        st = curve_statistics(read_rows(path), metric_for(spec.task.env))
+        st = curve_statistics(read_rows(path), metric or metric_for(spec.task.env))
         if not st["seeds"]:
             continue
         lines.append(
@@ -376,6 +379,11 @@ def build_parser(exp: Experiment, description: str) -> argparse.ArgumentParser:
         action="store_true",
         help="print the final and area-under-curve table of the results so far; run nothing",
     )
+    p.add_argument(
+        "--metric",
+        help="the column --table reports (default: eval_win_rate on SMAC, else eval_return); "
+        "eval_return on SMAC maps where no test is won yet",
+    )
     p.add_argument("--hours-table", default=str(BENCH_RESULTS / "hours.json"))
     p.add_argument("--mpe-rates", default=str(BENCH_RESULTS / "mpe_rates.json"))
     return p
@@ -425,7 +433,7 @@ def main(experiment: str, description: str, argv: list[str] | None = None) -> in
         return 0
     out, results = Path(args.out), Path(args.results)
     if args.table:
-        print(markdown_table(exp, runs, results))
+        print(markdown_table(exp, runs, results, args.metric))
         return 0
     summary: dict[str, dict[str, Any]] = {}
     for spec in runs:
