@@ -112,6 +112,7 @@ def test_the_mirror_copies_while_a_run_trains_and_once_at_its_end(tmp_path):
 def estimate(capsys, experiment, *argv):
     tables = ["--hours-table", str(FIXTURES / "hours_table.json")]
     tables += ["--mpe-rates", str(FIXTURES / "mpe_rates.json")]
+    tables += ["--run-hours", str(FIXTURES / "run_hours.json")]
     assert driver.main(experiment, "test", [*argv, *tables, "--estimate"]) == 0
     return json.loads(capsys.readouterr().out)
 
@@ -124,13 +125,16 @@ def test_estimate_multiplies_the_table_by_the_budget_and_names_what_is_missing(c
     hours = {r["algo"]: r["hours"] for r in out["runs"]}
     # 2.5 h per 1e6 steps of each seed under pymarl, 4e5 steps: 1.0 h; an entry that failed
     # to measure and an absent one are "not measured", not zero.
-    assert hours == {"fop": 1.0, "fop_ignt": "not measured", "fop_mac": "not measured"}
-    assert out["total_hours_measured"] == 1.0
-    assert out["not_measured"] == 2
+    # A learning run's rate (run_hours.json: fop_mac 5.0 h under pymarl) fills what the
+    # bench lacks.
+    assert hours == {"fop": 1.0, "fop_ignt": "not measured", "fop_mac": 2.0}
+    assert out["total_hours_measured"] == 3.0
+    assert out["not_measured"] == 1
     parallel = estimate(capsys, "smac", "--tasks", "3s_vs_5z", "--algos", "fop",
                         "--preset", "pymarl-parallel")  # fmt: skip
-    # The default budget (2050000) and seeds (4) of configs/smac.json: 0.8 * 2.05 h.
-    assert parallel["runs"][0]["hours"] == pytest.approx(0.8 * 2.05)
+    # The default budget (2050000) and seeds (4) of configs/smac.json, at the learning run's
+    # 0.6 h (run_hours.json) in place of the bench's 0.8 (its pymarl entry kept, above).
+    assert parallel["runs"][0]["hours"] == pytest.approx(0.6 * 2.05)
 
 
 def test_estimate_of_every_mpe_task_reads_cooperative_navigations_rates(capsys):

@@ -14,7 +14,9 @@ training run per (task, algorithm), each with ``config.seeds`` vmapped seeds
 * prints a JSON summary of each run's final evaluation (mean, min, max over seeds);
 * with ``--estimate``, runs nothing and prints the hours the selected runs would take on the
   machine that measured the throughput tables (``experiments/bench/results/hours.json``,
-  from ``ignt_speed.py --hours-table``, and ``mpe_rates.json``, from ``mpe_rates.py``).
+  from ``ignt_speed.py --hours-table``, and ``mpe_rates.json``, from ``mpe_rates.py``), with
+  the rates of whole learning runs (``experiments/results/run_hours.json``: wall time over
+  the budget, compilation and tests included) in place of the bench's where both have one.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from ignt_jax.train import run
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "experiments" / "configs"
 BENCH_RESULTS = ROOT / "experiments" / "bench" / "results"
+RUN_HOURS = ROOT / "experiments" / "results" / "run_hours.json"
 MIRROR_INTERVAL_S = 60.0
 # MPE tasks are estimated from cooperative navigation's measured rate (mpe_rates.py).
 MPE_RATE_ENV = "mpe:cooperative_navigation"
@@ -299,12 +302,14 @@ def plot_task(task: Task, merged: Path) -> None:
 
 # ----- the estimate ----------------------------------------------------------------------------
 def load_tables(*paths: Path) -> dict[str, dict[str, Any]]:
-    """The ``hours_per_1e6_env_steps`` tables of the files that exist, merged."""
+    """The ``hours_per_1e6_env_steps`` tables of the files that exist, merged preset by
+    preset: a later file's entry for an env, algorithm and preset replaces an earlier one's."""
     table: dict[str, dict[str, Any]] = {}
     for path in paths:
         if path.is_file():
             for env, rows in json.loads(path.read_text())["hours_per_1e6_env_steps"].items():
-                table.setdefault(env, {}).update(rows)
+                for name, entry in rows.items():
+                    table.setdefault(env, {}).setdefault(name, {}).update(entry)
     return table
 
 
@@ -386,6 +391,11 @@ def build_parser(exp: Experiment, description: str) -> argparse.ArgumentParser:
     )
     p.add_argument("--hours-table", default=str(BENCH_RESULTS / "hours.json"))
     p.add_argument("--mpe-rates", default=str(BENCH_RESULTS / "mpe_rates.json"))
+    p.add_argument(
+        "--run-hours",
+        default=str(RUN_HOURS),
+        help="rates of whole learning runs; they replace the bench tables' entries",
+    )
     return p
 
 
@@ -428,7 +438,7 @@ def main(experiment: str, description: str, argv: list[str] | None = None) -> in
     args = build_parser(exp, description).parse_args(argv)
     runs = selected_runs(exp, args)
     if args.estimate:
-        table = load_tables(Path(args.hours_table), Path(args.mpe_rates))
+        table = load_tables(Path(args.hours_table), Path(args.mpe_rates), Path(args.run_hours))
         print(json.dumps(estimate(runs, table), indent=1))
         return 0
     out, results = Path(args.out), Path(args.results)
