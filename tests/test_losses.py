@@ -99,5 +99,7 @@ def test_a_vmap_seeds_sweep_branches_on_the_shared_length():
         carry = jax.eval_shape(vmap_seeds(init), seed_keys(config))
         return str(jax.make_jaxpr(vmap_seeds(step))(carry)).count("branches=(")
 
-    assert conditionals(1) == 0  # the replay-ready cond is batched: a select
-    assert conditionals(3) == 1
+    # The replay-ready cond is batched (a select); the greedy test's, on "some seed is due",
+    # is shared by the seeds and stays a branch (tests/test_eval_schedule.py).
+    assert conditionals(1) == 1
+    assert conditionals(3) == 2
