@@ -32,7 +32,7 @@ def losses_and_grads(config, params, ep):
             nets, p, p["critic"], ep, jax.random.PRNGKey(5), jnp.int32(0), **hyper
         )
 
-    (_, metrics), grads = jax.value_and_grad(loss, has_aux=True)(params)
+    (_, metrics), grads = jax.jit(jax.value_and_grad(loss, has_aux=True))(params)
     return metrics, grads
 
 
@@ -65,10 +65,11 @@ def test_slices_cover_every_step_with_a_remainder(monkeypatch):
     h0 = jnp.zeros((inputs.shape[1], ENV.num_agents, config.hidden_dim))
     features = unroll(nets.encoder, critic["encoder"], inputs, h0)[0][:-1]  # [5, B, N, H]
     u = jax.nn.one_hot(ep.actions, nets.action_width)
-    args = (nets, critic, features, u, ep.state[:-1], ep.avail[:-1], jnp.float32(0.4))
-    whole = mac.own_action_values(*args)
+    args = (critic, features, u, ep.state[:-1], ep.avail[:-1], jnp.float32(0.4))
+    whole = jax.jit(lambda *a: mac.own_action_values(nets, *a))(*args)
     for slice_bytes in (1, 2 * 4 * 4 * 2 * 3 * 2 * 8, 2**40):  # 1 step, 2 steps (2+2+1), all
         monkeypatch.setattr(mac, "ALTERNATIVES_SLICE_BYTES", slice_bytes)
-        for got, want in zip(mac.alternatives_over_time(*args), whole):
+        sliced = jax.jit(lambda *a: mac.alternatives_over_time(nets, *a))(*args)
+        for got, want in zip(sliced, whole):
             assert got.shape == want.shape
             np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
