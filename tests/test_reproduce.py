@@ -216,3 +216,7 @@ def test_table_prints_the_results_so_far_without_running(tmp_path, monkeypatch, 
     main(tmp_path, "--table", "--metric", "env_steps")
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[2] == "| cooperative_navigation | vdn | 2 | 100 | 100.00 ± 0.00 | 50.00 ± 0.00 |"
+    # --up-to 50: chunks 0 and 1 only; final at chunk 1 (-19, -18.5), mean level -19.5, -19.
+    main(tmp_path, "--table", "--up-to", "50")
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[2] == "| cooperative_navigation | vdn | 2 | 50 | -18.75 ± 0.25 | -19.25 ± 0.25 |"

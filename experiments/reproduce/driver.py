@@ -247,11 +247,16 @@ def curve_statistics(rows: list[dict[str, str]], column: str) -> dict[str, Any]:
 
 
 def markdown_table(
-    exp: Experiment, runs: list[RunSpec], results: Path, metric: str | None = None
+    exp: Experiment,
+    runs: list[RunSpec],
+    results: Path,
+    metric: str | None = None,
+    up_to: int | None = None,
 ) -> str:
     """The final and area-under-curve table of ``metric`` (default: the task's, the test win
     rate on SMAC and the greedy return elsewhere) of every selected run with metrics in
-    ``results`` (mean ± std over seeds), one row per run."""
+    ``results`` (mean ± std over seeds), one row per run; with ``up_to``, of the evaluations
+    at most that many env steps in (runs compared at the budget the shortest has reached)."""
     lines = [
         "| task | algo | seeds | env steps | final | AUC |",
         "| --- | --- | --- | --- | --- | --- |",
@@ -260,7 +265,10 @@ def markdown_table(
         path = results / spec.task.name / f"{spec.algo}.csv"
         if not path.is_file():
             continue
-        st = curve_statistics(read_rows(path), metric or metric_for(spec.task.env))
+        rows = read_rows(path)
+        if up_to is not None:
+            rows = [r for r in rows if int(r["env_steps"]) <= up_to]
+        st = curve_statistics(rows, metric or metric_for(spec.task.env))
         if not st["seeds"]:
             continue
         lines.append(
@@ -389,6 +397,11 @@ def build_parser(exp: Experiment, description: str) -> argparse.ArgumentParser:
         help="the column --table reports (default: eval_win_rate on SMAC, else eval_return); "
         "eval_return on SMAC maps where no test is won yet",
     )
+    p.add_argument(
+        "--up-to",
+        type=float,
+        help="--table of the evaluations at most this many env steps in (e.g. 1e5)",
+    )
     p.add_argument("--hours-table", default=str(BENCH_RESULTS / "hours.json"))
     p.add_argument("--mpe-rates", default=str(BENCH_RESULTS / "mpe_rates.json"))
     p.add_argument(
@@ -443,7 +456,8 @@ def main(experiment: str, description: str, argv: list[str] | None = None) -> in
         return 0
     out, results = Path(args.out), Path(args.results)
     if args.table:
-        print(markdown_table(exp, runs, results, args.metric))
+        up_to = None if args.up_to is None else int(args.up_to)
+        print(markdown_table(exp, runs, results, args.metric, up_to))
         return 0
     summary: dict[str, dict[str, Any]] = {}
     for spec in runs:
