@@ -86,6 +86,12 @@ def test_an_interrupted_driver_skips_finished_runs_and_resumes_the_rest(
     expected = [-20.0 + 4 + 0.5 * s + 1 for s in range(2)]  # write_metrics at chunk 4
     assert final["per_seed"] == expected
     assert final["mean"] == pytest.approx(np.mean(expected))
+    # A later invocation for one algorithm still merges (and plots) every one with results.
+    (res / "all_metrics.csv").unlink()
+    argv = ["--tasks", "cooperative_navigation", "--algos", "vdn", "--seeds", "2"]
+    argv += ["--total-steps", "100", "--out", str(tmp_path / "runs")]
+    driver.main("mpe", "test", [*argv, "--results", str(tmp_path / "res")])
+    assert {r["algo"] for r in driver.read_rows(res / "all_metrics.csv")} == {"vdn", "vdn_ignt"}
 
 
 def test_a_run_is_finished_when_every_seed_has_reached_the_budget(tmp_path):

@@ -472,7 +472,9 @@ def main(experiment: str, description: str, argv: list[str] | None = None) -> in
         print(json.dumps({spec.task.name: {spec.algo: row}}), flush=True)
     for name in summary:
         task = exp.tasks[name]
-        merged = merge_task(task, list(summary[name]), results)
+        # Every algorithm of the task with results, not only this invocation's: a group run
+        # one algorithm at a time still gets one figure.
+        merged = merge_task(task, list(dict.fromkeys([*exp.algos, *summary[name]])), results)
         if merged is not None:
             plot_task(task, merged)
     print(json.dumps(summary, indent=2))
