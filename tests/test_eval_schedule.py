@@ -11,18 +11,11 @@ from ignt_jax.cli import chunk_rows, progress, run
 from ignt_jax.config import Config
 from ignt_jax.training.loop import evaluation_due, scheduled, train_seeds, vmap_seeds
 from tests.inline_envs import CountdownEnv
+from tests.test_train import SHORT_EPISODES
 
 # Episodes of 3 steps, 2 per iteration, one iteration per chunk (``eval_interval`` 12 with a
 # 6-step limit): every chunk takes 6 real env steps, and a test is due every other chunk.
-SHORT = dict(
-    n_envs=2,
-    batch_size=2,
-    buffer_size=8,
-    eval_interval=12,
-    eval_episodes=2,
-    total_steps=40,
-    hidden_dim=8,
-)
+SHORT = SHORT_EPISODES
 
 
 def test_due_at_each_crossed_multiple_and_at_the_budget():
