@@ -1,10 +1,12 @@
 """Every agent's alternatives (FOP's soft values, the exact actor loss) evaluated a slice of time
-steps at a time without gradient (``alternatives_over_time``): the same losses and gradients as
-all steps at once, in memory bounded by ``ALTERNATIVES_SLICE_BYTES``."""
+steps at a time without gradient (``over_time``): the same losses and gradients as all steps at
+once, in memory bounded by ``ALTERNATIVES_SLICE_BYTES``; and FOP's soft values computed alone
+(``own_soft_values``) equal to those of the whole alternatives."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from ignt_jax.algos import mac
 from ignt_jax.algos.common import episode_inputs
@@ -17,8 +19,8 @@ from tests.test_actor_estimators import with_random_transform
 ENV = CountdownEnv(max_steps=5, terminate_at=None)  # 5 steps: slices of 2 leave a remainder
 
 
-def setup(algo: str, estimator: str):
-    config = Config(algo=algo, env="inline", actor_estimator=estimator, **SMALL_NETS)
+def setup(algo: str, estimator: str, **over):
+    config = Config(algo=algo, env="inline", actor_estimator=estimator, **SMALL_NETS, **over)
     _, learner, episodes = learner_and_batch(config, ENV)
     params = with_random_transform(learner.params, jax.random.PRNGKey(3))
     return config, params, time_major(episodes)
@@ -36,9 +38,9 @@ def losses_and_grads(config, params, ep):
     return metrics, grads
 
 
-def all_at_once(nets, critic, features, u, state, avail, alpha):
+def all_at_once(per_step, nets, critic, features, u, state, avail, alpha):
     """The reference: every step at once, with the gradient left in."""
-    return mac.own_action_values(nets, critic, features, u, state, avail, alpha)
+    return per_step(nets, critic, features, u, state, avail, alpha)
 
 
 def test_sliced_alternatives_give_the_same_losses_and_gradients(monkeypatch):
@@ -47,7 +49,7 @@ def test_sliced_alternatives_give_the_same_losses_and_gradients(monkeypatch):
     # One step's alternatives are 4 x 2 x 3 x 2 x 8 floats (B N A N width) = 1.5 KB: slices of 2.
     monkeypatch.setattr(mac, "ALTERNATIVES_SLICE_BYTES", 2 * 4 * 4 * 2 * 3 * 2 * 8)
     sliced_metrics, sliced_grads = losses_and_grads(config, params, ep)
-    monkeypatch.setattr(mac, "alternatives_over_time", all_at_once)
+    monkeypatch.setattr(mac, "over_time", all_at_once)
     metrics, grads = losses_and_grads(config, params, ep)
     for name in ("loss", "critic_loss", "actor_loss", "q_taken"):
         np.testing.assert_allclose(sliced_metrics[name], metrics[name], rtol=1e-5, atol=1e-6)
@@ -57,19 +59,39 @@ def test_sliced_alternatives_give_the_same_losses_and_gradients(monkeypatch):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
 
 
-def test_slices_cover_every_step_with_a_remainder(monkeypatch):
-    config, params, ep = setup("fop_ignt", "sample")
+def step_inputs(config, params, ep):
+    """``(nets, (critic 0, features [5, B, N, H], one-hot taken actions, state, avail, α))``."""
     nets = mac.make_nets(config, ENV)
     critic = jax.tree.map(lambda x: x[0], params["critic"])
     inputs = episode_inputs(ep)
     h0 = jnp.zeros((inputs.shape[1], ENV.num_agents, config.hidden_dim))
     features = unroll(nets.encoder, critic["encoder"], inputs, h0)[0][:-1]  # [5, B, N, H]
     u = jax.nn.one_hot(ep.actions, nets.action_width)
-    args = (critic, features, u, ep.state[:-1], ep.avail[:-1], jnp.float32(0.4))
+    return nets, (critic, features, u, ep.state[:-1], ep.avail[:-1], jnp.float32(0.4))
+
+
+def test_slices_cover_every_step_with_a_remainder(monkeypatch):
+    nets, args = step_inputs(*setup("fop_ignt", "sample"))
     whole = jax.jit(lambda *a: mac.own_action_values(nets, *a))(*args)
     for slice_bytes in (1, 2 * 4 * 4 * 2 * 3 * 2 * 8, 2**40):  # 1 step, 2 steps (2+2+1), all
         monkeypatch.setattr(mac, "ALTERNATIVES_SLICE_BYTES", slice_bytes)
-        sliced = jax.jit(lambda *a: mac.alternatives_over_time(nets, *a))(*args)
+        sliced = jax.jit(lambda *a: mac.over_time(mac.own_action_values, nets, *a))(*args)
         for got, want in zip(sliced, whole):
             assert got.shape == want.shape
             np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "over",
+    [{}, {"fop_soft_values": "available", "transform_order": "reverse", "transform_passes": 2}],
+)
+def test_soft_values_alone_equal_those_of_the_whole_alternatives(over):
+    """``own_soft_values`` reads only slot ``i`` of agent ``i``'s transformed alternatives; its
+    ``V_i`` are ``own_action_values``' (every slot, the mixer run), transform away from the
+    identity, over every action and over the available ones."""
+    nets, args = step_inputs(*setup("fop_ignt", "sample", **over))
+    alone = jax.jit(lambda *a: mac.own_soft_values(nets, *a))(*args)
+    whole = jax.jit(lambda *a: mac.own_action_values(nets, *a)[2])(*args)
+    assert alone.shape == whole.shape == args[1].shape[:-1]
+    assert np.std(np.asarray(whole)) > 1e-3  # the values differ across steps and agents
+    np.testing.assert_allclose(alone, whole, rtol=1e-5, atol=1e-5)

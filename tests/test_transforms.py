@@ -355,3 +355,20 @@ def test_transform_hidden_zero_takes_the_input_width_and_a_positive_value_is_kep
     assert make_nets(on_state, env).transform.hidden == 512  # 98 + the 8m state's 168 inputs
     fixed = Config(algo="vdn_ignt", env="smac:8m", transform_hidden=64)
     assert make_nets(fixed, env).transform.hidden == 64
+
+
+@pytest.mark.parametrize("n,d,passes,order,cond_dim,shared_trunk", TRUNK_CASES)
+def test_slot_is_that_slot_of_the_whole_transform(n, d, passes, order, cond_dim, shared_trunk):
+    """``IGNT.slot(u, i)`` skips the bijections after agent ``i``'s last one: it equals
+    ``F(u)[..., i, :]``, on real vectors and on one-hot ones with their ``index``."""
+    module, params, u, cond = _setup(
+        n, d, passes, order, cond_dim, batch=(3,), shared_trunk=shared_trunk
+    )
+    index = jnp.asarray(np.random.default_rng(6).integers(0, d, (3, n)), jnp.int32)
+    onehot = jax.nn.one_hot(index, d)
+    whole = jax.jit(lambda p, x: module.apply(p, x, cond)[0])
+    for x, idx in ((u, None), (onehot, index)):
+        full = whole(params, x)
+        for i in range(n):
+            got = module.apply(params, x, i, cond, idx, method=IGNT.slot)
+            np.testing.assert_allclose(got, full[..., i, :], rtol=1e-5, atol=1e-5)

@@ -252,16 +252,7 @@ def own_action_values(
     return q_jt_alt, own_q, vs
 
 
-# Every agent's every alternative holds ``[B, N, A, N, width]`` per layer and time step (1c3s5z:
-# 32 x 9 x 15 x 9 x 128 floats, 20 MB); all of an episode's steps at once exceed the memory
-# of 4 seeds on a CPU. :func:`alternatives_over_time` evaluates them a slice of steps at a time,
-# each slice's layer at most this many bytes per seed: on 3s_vs_5z (4 seeds, 250 steps) the
-# compiled chunk of fop_ignt needed 10.2 GB of temporaries with 256 MB slices (the whole
-# episode at once) and 2.2 GB with 16 MB slices (XLA keeps several layers of a slice alive).
-ALTERNATIVES_SLICE_BYTES = 2**24
-
-
-def alternatives_over_time(
+def own_soft_values(
     nets: MACNets,
     critic: dict,
     features: Array,
@@ -269,11 +260,53 @@ def alternatives_over_time(
     state: Array,
     avail: Array,
     alpha: Array,
-) -> tuple[Array, Array, Array]:
-    """:func:`own_action_values` on ``[T, B, ...]`` inputs, a slice of time steps at a time
-    (``jax.lax.map``), with no gradient: the same numbers in bounded memory.
+) -> Array:
+    """FOP's soft values alone, ``vs [..., N]``: :func:`own_action_values`' third output with
+    less work (discrete actions).
 
-    Its two uses take none: FOP's soft values ``V_i`` enter its mixer only through the
+    ``V_i`` reads agent ``i``'s own utility at each of its alternatives, ``Q_i(z_i, F(u^{i←a})_i)``,
+    and nothing else of them: so only slot ``i`` of the transformed alternatives is computed
+    (``IGNT.slot``: the bijections after agent ``i``'s last one are skipped, about half of
+    them in one pass), the utility runs on that slot alone (not on all ``N``), and the mixer
+    not at all."""
+    n = u_onehot.shape[-2]
+    alt = replace_own_action(u_onehot)  # [..., N(i), A, N, A]
+    over = avail if nets.soft_values_over_available else None
+    cond = state[..., None, :] if nets.condition_on_state else None  # shared by the A choices
+    own_q = []
+    for i in range(n):
+        u_i = alt[..., i, :, :, :]  # [..., A, N, A]: agent i at each of its actions
+        slot = nets.transform.apply(
+            critic["transform"], u_i, i, cond, onehot_index(nets, u_i), method=IGNT.slot
+        )  # [..., A, w]
+        own_q.append(nets.utility.apply(critic["utility"], features[..., None, i, :], slot))
+    return soft_value(jnp.stack(own_q, axis=-2), alpha, over)
+
+
+# Every agent's every alternative holds ``[B, N, A, N, width]`` per layer and time step (1c3s5z:
+# 32 x 9 x 15 x 9 x 128 floats, 20 MB); all of an episode's steps at once exceed the memory
+# of 4 seeds on a CPU. :func:`over_time` evaluates them a slice of steps at a time, each
+# slice's layer at most this many bytes per seed: on 3s_vs_5z (4 seeds, 250 steps) the
+# compiled chunk of fop_ignt needed 10.2 GB of temporaries with 256 MB slices (the whole
+# episode at once) and 2.2 GB with 16 MB slices (XLA keeps several layers of a slice alive).
+ALTERNATIVES_SLICE_BYTES = 2**24
+
+
+def over_time(
+    per_step,
+    nets: MACNets,
+    critic: dict,
+    features: Array,
+    u_onehot: Array,
+    state: Array,
+    avail: Array,
+    alpha: Array,
+):
+    """``per_step`` (:func:`own_action_values` or :func:`own_soft_values`) on ``[T, B, ...]``
+    inputs, a slice of time steps at a time (``jax.lax.map``), with no gradient: the same
+    numbers in bounded memory.
+
+    Their uses take none: FOP's soft values ``V_i`` enter its mixer only through the
     detached advantage (:class:`ignt_jax.nn.mixers.FOPMixer`), and the exact actor loss
     reads the alternatives of critics held fixed."""
     critic, features, u_onehot, state, avail, alpha = jax.lax.stop_gradient(
@@ -282,10 +315,10 @@ def alternatives_over_time(
     steps, lead = features.shape[0], features.shape[1:-2]
     n, a = u_onehot.shape[-2:]
     width = max(nets.transform.hidden, nets.utility.hidden_dim, nets.action_width)
-    per_step = 4 * math.prod(lead) * n * a * n * width
-    slice_steps = int(min(steps, max(1, ALTERNATIVES_SLICE_BYTES // per_step)))
+    per_step_bytes = 4 * math.prod(lead) * n * a * n * width
+    slice_steps = int(min(steps, max(1, ALTERNATIVES_SLICE_BYTES // per_step_bytes)))
     return jax.lax.map(
-        lambda x: own_action_values(nets, critic, *x, alpha),
+        lambda x: per_step(nets, critic, *x, alpha),
         (features, u_onehot, state, avail),
         batch_size=slice_steps,
     )
@@ -487,7 +520,7 @@ def mac_losses(
         """One critic's joint value at ``u``, with FOP's soft values where its mixer needs them."""
         vs = None
         if nets.mixer.kind == "fop":
-            _, _, vs = alternatives_over_time(nets, critic, f, u, state, av, alpha)
+            vs = over_time(own_soft_values, nets, critic, f, u, state, av, alpha)
         return joint_value(nets, critic, f, u, state, vs)
 
     each_critic = jax.vmap(values, in_axes=(0, 0, None, None, None))  # JointValue, leaves [C, ...]
@@ -547,8 +580,8 @@ def mac_losses(
         def alternatives_q(u_others: Array) -> Array:
             """``min_c`` of every agent's alternatives, the others at ``u_others``: ``[T, B, N, A]``."""
             q_alt = jax.vmap(
-                lambda critic, f: alternatives_over_time(
-                    nets, critic, f, u_others, ep.state[:-1], avail[:-1], alpha
+                lambda critic, f: over_time(
+                    own_action_values, nets, critic, f, u_others, ep.state[:-1], avail[:-1], alpha
                 )[0]
             )(critic_sg, feats_sg)
             return jnp.min(q_alt, axis=0)

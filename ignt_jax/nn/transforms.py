@@ -205,7 +205,7 @@ def _flow(
             index,
             None if cond_parts is None else cond_parts[:n],
         )
-        if len(agents) == n:
+        if len(agents) <= n:
             return u, ld_first
         weights = jax.tree.map(lambda a: a[n:], weights)
         agents = np.asarray(agents)[n:]
@@ -308,6 +308,29 @@ class IGNT(nn.Module):
             index = jnp.broadcast_to(jnp.asarray(index, jnp.int32), u.shape[:-1])
         others = others_index(self.n_agents)
         return _flow(weights, agents, others, u, cond, reverse=False, index=index)
+
+    def slot(
+        self, u: Array, agent: int, cond: Array | None = None, index: Array | None = None
+    ) -> Array:
+        """``F(u)[..., agent, :]`` alone: ``[..., N, d] -> [..., d]``, with ``cond`` and
+        ``index`` as in ``__call__``.
+
+        Bijection ``f_j`` changes slot ``j`` only, so slot ``agent`` is final after its last
+        bijection, and the ones after it are skipped (in one forward pass, agent ``i`` needs
+        the first ``i + 1`` of the ``N``).
+        """
+        u, cond = self._check(u, cond)
+        if self.identity:
+            return u[..., agent, :]
+        weights = self._weights(0 if cond is None else cond.shape[-1])
+        _, agents = agent_sequence(self.n_agents, self.passes, self.order)
+        last = int(np.flatnonzero(agents == agent)[-1])
+        weights = jax.tree.map(lambda a: a[: last + 1], weights)
+        if index is not None:
+            index = jnp.broadcast_to(jnp.asarray(index, jnp.int32), u.shape[:-1])
+        others = others_index(self.n_agents)
+        v, _ = _flow(weights, agents[: last + 1], others, u, cond, reverse=False, index=index)
+        return v[..., agent, :]
 
     def inverse(self, u_tilde: Array, cond: Array | None = None) -> Array:
         """``F^{-1}(ũ)``: ``[..., N, d] -> [..., N, d]``."""

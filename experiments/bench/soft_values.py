@@ -1,0 +1,115 @@
+"""FOP's soft values computed alone (``mac.own_soft_values``) against reading them off every
+agent's whole transformed alternatives (``mac.own_action_values``, every slot and the mixer),
+in the update of FOP's IGNT-MAC forms; FOP's own update as the reference.
+
+Each variant's update (loss, gradient and optimiser step) is compiled once and timed on one
+synthetic batch of ``--batch`` full-length episodes, the variants in turn for ``--rounds``
+rounds. Prints JSON: the median milliseconds per update and the ratio to FOP's.
+
+    python experiments/bench/soft_values.py --env smac:3s_vs_5z
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+if __name__ == "__main__" and not __package__:
+    sys.path[0] = str(Path(__file__).resolve().parents[2])  # see experiments/__init__.py
+
+import argparse
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from ignt_jax.algos import mac, make_algorithm
+from ignt_jax.algos.episode import Episode
+from ignt_jax.config import preset
+
+
+def synthetic_batch(env, batch: int, seed: int = 0) -> Episode:
+    """``batch`` episodes of the env's full length with random inputs and actions (what an
+    update costs does not depend on the values)."""
+    rng = np.random.default_rng(seed)
+    steps, n, a = env.max_steps, env.num_agents, env.n_actions
+    actions = rng.integers(0, a, (batch, steps, n)).astype(np.int32)
+    normal = lambda *shape: jnp.asarray(rng.normal(size=shape), jnp.float32)  # noqa: E731
+    return Episode(
+        obs=normal(batch, steps + 1, n, env.obs_dim),
+        state=normal(batch, steps + 1, env.state_dim),
+        avail=jnp.ones((batch, steps + 1, n, a), bool),
+        actions=jnp.asarray(actions),
+        action_inputs=jax.nn.one_hot(actions, a),
+        reward=normal(batch, steps),
+        terminated=jnp.zeros((batch, steps), bool),
+        mask=jnp.ones((batch, steps), bool),
+        won=jnp.zeros((batch,), bool),
+    )
+
+
+def from_whole_alternatives(*args):
+    """The soft values as :func:`mac.own_action_values` gives them (every slot, the mixer)."""
+    return mac.own_action_values(*args)[2]
+
+
+def compiled_update(env_name: str, algo: str, estimator: str, batch: Episode, soft_values):
+    """``(update, learner)``: ``algo``'s update compiled for ``batch``, traced with
+    ``soft_values`` in place of ``mac.own_soft_values``."""
+    config = preset("pymarl", algo=algo, env=env_name, actor_estimator=estimator)
+    algorithm = make_algorithm(config, envs.make(env_name))
+    learner = algorithm.init(jax.random.PRNGKey(0))
+    original, mac.own_soft_values = mac.own_soft_values, soft_values
+    try:
+        update = (
+            jax.jit(algorithm.update)
+            .lower(learner, batch, jax.random.PRNGKey(1), jnp.int32(1000))
+            .compile()
+        )
+    finally:
+        mac.own_soft_values = original
+    return update, learner
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--env", default="smac:3s_vs_5z")
+    p.add_argument("--algos", nargs="+", default=["fop_mac", "fop_ignt"])
+    p.add_argument("--estimator", default="sample", help="the IGNT-MAC forms' actor_estimator")
+    p.add_argument("--batch", type=int, default=32, help="episodes per update (PyMARL's 32)")
+    p.add_argument("--rounds", type=int, default=5)
+    args = p.parse_args(argv)
+    batch = synthetic_batch(envs.make(args.env), args.batch)
+    compile_for = lambda algo, fn: compiled_update(args.env, algo, args.estimator, batch, fn)  # noqa: E731
+    updates = {"fop": compile_for("fop", mac.own_soft_values)}
+    for algo in args.algos:
+        for name, fn in (("alone", mac.own_soft_values), ("whole", from_whole_alternatives)):
+            updates[f"{algo}:{name}"] = compile_for(algo, fn)
+    times: dict[str, list[float]] = {k: [] for k in updates}
+    for r in range(args.rounds):
+        for name, (update, learner) in updates.items():
+            start = time.perf_counter()
+            jax.block_until_ready(update(learner, batch, jax.random.PRNGKey(r), jnp.int32(1000)))
+            times[name].append(time.perf_counter() - start)
+    fop = float(np.median(times["fop"]))
+    report = {
+        name: {
+            "ms": round(1e3 * float(np.median(t)), 1),
+            "fop_over_this": round(fop / float(np.median(t)), 3),
+        }
+        for name, t in times.items()
+    }
+    print(
+        json.dumps(
+            {"env": args.env, "batch": args.batch, "rounds": args.rounds, "updates": report},
+            indent=1,
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
