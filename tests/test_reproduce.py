@@ -206,6 +206,26 @@ def test_curve_statistics_are_each_seeds_final_and_mean_level():
     assert st["env_steps"] == 290  # the budget every seed has reached
 
 
+def test_each_seeds_curve_ends_at_its_budget():
+    """Seed 1's shorter episodes take it past the budget of 100 steps first; its tests at
+    150 and 300 steps, run while seed 0 catches up, are left out of its final and area."""
+    rows = [
+        {"seed": "0", "env_steps": "0", "eval_win_rate": "0.0"},
+        {"seed": "0", "env_steps": "60", "eval_win_rate": "0.2"},
+        {"seed": "0", "env_steps": "104", "eval_win_rate": "0.4"},  # the test at its budget
+        {"seed": "1", "env_steps": "0", "eval_win_rate": "0.0"},
+        {"seed": "1", "env_steps": "100", "eval_win_rate": "0.5"},
+        {"seed": "1", "env_steps": "150", "eval_win_rate": "0.9"},
+        {"seed": "1", "env_steps": "300", "eval_win_rate": "1.0"},
+    ]
+    st = driver.curve_statistics(rows, "eval_win_rate", budget=100)
+    assert st["final_per_seed"] == [0.4, 0.5]
+    # seed 0: (0.1 * 60 + 0.3 * 44) / 104; seed 1: 0.25 over its first 100 steps.
+    assert st["auc_per_seed"] == pytest.approx([(6 + 13.2) / 104, 0.25])
+    assert st["env_steps"] == 100
+    assert driver.curve_statistics(rows, "eval_win_rate")["final_per_seed"] == [0.4, 1.0]
+
+
 def test_table_prints_the_results_so_far_without_running(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(driver, "run", lambda *a, **k: pytest.fail("--table must not train"))
     res = tmp_path / "res" / "cooperative_navigation"

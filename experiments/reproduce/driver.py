@@ -212,11 +212,18 @@ def final_summary(rows: list[dict[str, str]], column: str) -> dict[str, Any]:
     }
 
 
-def curve_statistics(rows: list[dict[str, str]], column: str) -> dict[str, Any]:
+def curve_statistics(
+    rows: list[dict[str, str]], column: str, budget: int | None = None
+) -> dict[str, Any]:
     """Each seed's final value and normalised area under its curve of ``column`` against env
     steps (the trapezoid rule over its evaluations, divided by the steps they span: the
     curve's mean level), with their mean and standard deviation over seeds (``ddof=0``), and
-    the env steps every seed has reached."""
+    the env steps every seed has reached.
+
+    With ``budget``, each seed's curve ends at its first evaluation at or past ``budget`` env
+    steps: vmapped seeds whose episodes are shorter take more steps per chunk, and run on
+    (up to 3x the budget) until the slowest seed has its budget; their later evaluations
+    would compare seeds trained for different numbers of steps."""
     finals, areas, reached = [], [], []
     for seed in sorted({r["seed"] for r in rows}, key=int):
         points = sorted(
@@ -224,6 +231,9 @@ def curve_statistics(rows: list[dict[str, str]], column: str) -> dict[str, Any]:
             for r in rows
             if r["seed"] == seed and r.get(column)
         )
+        if budget is not None:
+            past = [i for i, (steps, _) in enumerate(points) if steps >= budget]
+            points = points[: past[0] + 1] if past else points
         if not points:
             continue
         steps, values = np.array(points, dtype=float).T
@@ -255,8 +265,9 @@ def markdown_table(
 ) -> str:
     """The final and area-under-curve table of ``metric`` (default: the task's, the test win
     rate on SMAC and the greedy return elsewhere) of every selected run with metrics in
-    ``results`` (mean ± std over seeds), one row per run; with ``up_to``, of the evaluations
-    at most that many env steps in (runs compared at the budget the shortest has reached)."""
+    ``results`` (mean ± std over seeds), one row per run, each seed's curve ending at its run's
+    budget (:func:`curve_statistics`); with ``up_to``, of the evaluations at most that many env
+    steps in (runs compared at the budget the shortest has reached)."""
     lines = [
         "| task | algo | seeds | env steps | final | AUC |",
         "| --- | --- | --- | --- | --- | --- |",
@@ -268,7 +279,8 @@ def markdown_table(
         rows = read_rows(path)
         if up_to is not None:
             rows = [r for r in rows if int(r["env_steps"]) <= up_to]
-        st = curve_statistics(rows, metric or metric_for(spec.task.env))
+        budget = None if up_to is not None else spec.config.total_steps
+        st = curve_statistics(rows, metric or metric_for(spec.task.env), budget)
         if not st["seeds"]:
             continue
         lines.append(
@@ -465,7 +477,7 @@ def main(experiment: str, description: str, argv: list[str] | None = None) -> in
         rows = read_rows(results / spec.task.name / f"{spec.algo}.csv")
         metric = metric_for(spec.task.env)
         row = {"status": status} | final_summary(rows, metric)
-        row["curve"] = curve_statistics(rows, metric)
+        row["curve"] = curve_statistics(rows, metric, spec.config.total_steps)
         for column in exp.extra_metrics:
             row[column] = final_summary(rows, column)
         summary.setdefault(spec.task.name, {})[spec.algo] = row
