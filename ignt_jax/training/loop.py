@@ -172,8 +172,12 @@ def make_train(
 
 def evaluation_due(config: Config, t_start: Array, t_end: Array) -> Array:
     """Whether a chunk that took a seed from ``t_start`` to ``t_end`` real env steps ends in a
-    greedy test: when it crossed a multiple of ``eval_interval``, or once the seed has taken
-    ``total_steps`` (so that a run's last chunk holds its final test).
+    greedy test: when it crossed a multiple of ``eval_interval``, or when it took the seed to
+    ``total_steps`` (so that each seed's curve ends with its test at its budget). A seed
+    past its budget tests no more: vmapped seeds whose episodes are shorter run on until the
+    slowest has its budget (FOP on 3s_vs_5z: one seed to 3e5 of 2e5 steps), and a test every
+    chunk for them would cost every seed its episodes (the test runs where any seed is due,
+    :func:`scheduled`).
 
     PyMARL's schedule (``src/run.py`` lines 154 and 183: a test whenever ``t_env`` has moved
     ``test_interval`` past the last test) with tests at the multiples instead of drifting by
@@ -181,8 +185,9 @@ def evaluation_due(config: Config, t_start: Array, t_end: Array) -> Array:
     sizes it for full-length episodes), so where episodes run to their limit every chunk
     tests, and where they end early (SMAC) only some do.
     """
-    interval = config.eval_interval
-    return (t_end // interval > t_start // interval) | (t_end >= config.total_steps)
+    interval, budget = config.eval_interval, config.total_steps
+    crossed = t_end // interval > t_start // interval
+    return (crossed | (t_end >= budget)) & (t_start < budget)
 
 
 def scheduled(due: Array, evaluate_fn: Callable[[], dict[str, Array]]) -> dict[str, Array]:
