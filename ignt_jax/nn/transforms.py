@@ -302,8 +302,18 @@ class IGNT(nn.Module):
         u, cond = self._check(u, cond)
         if self.identity:
             return u, jnp.zeros(u.shape[:-2], u.dtype)
+        return self._forward(u, cond, index)
+
+    def _forward(
+        self, u: Array, cond: Array | None, index: Array | None, bijections: int | None = None
+    ) -> tuple[Array, Array]:
+        """The first ``bijections`` bijections in application order (all of them for None) on
+        checked inputs: ``-> (u', log_det)``."""
         weights = self._weights(0 if cond is None else cond.shape[-1])
         _, agents = agent_sequence(self.n_agents, self.passes, self.order)
+        if bijections is not None:
+            weights = jax.tree.map(lambda a: a[:bijections], weights)
+            agents = agents[:bijections]
         if index is not None:
             index = jnp.broadcast_to(jnp.asarray(index, jnp.int32), u.shape[:-1])
         others = others_index(self.n_agents)
@@ -322,15 +332,9 @@ class IGNT(nn.Module):
         u, cond = self._check(u, cond)
         if self.identity:
             return u[..., agent, :]
-        weights = self._weights(0 if cond is None else cond.shape[-1])
         _, agents = agent_sequence(self.n_agents, self.passes, self.order)
         last = int(np.flatnonzero(agents == agent)[-1])
-        weights = jax.tree.map(lambda a: a[: last + 1], weights)
-        if index is not None:
-            index = jnp.broadcast_to(jnp.asarray(index, jnp.int32), u.shape[:-1])
-        others = others_index(self.n_agents)
-        v, _ = _flow(weights, agents[: last + 1], others, u, cond, reverse=False, index=index)
-        return v[..., agent, :]
+        return self._forward(u, cond, index, bijections=last + 1)[0][..., agent, :]
 
     def inverse(self, u_tilde: Array, cond: Array | None = None) -> Array:
         """``F^{-1}(ũ)``: ``[..., N, d] -> [..., N, d]``."""
