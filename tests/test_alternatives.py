@@ -38,7 +38,7 @@ def losses_and_grads(config, params, ep):
     return metrics, grads
 
 
-def all_at_once(per_step, nets, critic, features, u, state, avail, alpha):
+def all_at_once(per_step, nets, critic, features, u, state, avail, alpha, slots=None):
     """The reference: every step at once, with the gradient left in."""
     return per_step(nets, critic, features, u, state, avail, alpha)
 
@@ -95,3 +95,16 @@ def test_soft_values_alone_equal_those_of_the_whole_alternatives(over):
     assert alone.shape == whole.shape == args[1].shape[:-1]
     assert np.std(np.asarray(whole)) > 1e-3  # the values differ across steps and agents
     np.testing.assert_allclose(alone, whole, rtol=1e-5, atol=1e-5)
+
+
+def test_soft_value_slices_are_sized_by_their_own_slot(monkeypatch):
+    """The soft values hold one slot of each alternative, the whole alternatives all ``N``:
+    within the same bytes a soft-value slice takes about ``N`` times the steps."""
+    monkeypatch.setattr(mac, "ALTERNATIVES_SLICE_BYTES", 2**26)
+    lead, n, a, width = (32,), 9, 15, 128  # 1c3s5z, one seed's batch
+    # one step of the whole alternatives: 4 bytes x 32 x 9 x 15 x 9 x 128 = 19.9 MB -> 3 steps
+    assert mac.slice_steps(120, lead, n, a, width, slots=n) == 3
+    # of the soft values' own slots: 2.2 MB -> 30 steps
+    assert mac.slice_steps(120, lead, n, a, width, slots=1) == 30
+    assert mac.slice_steps(20, lead, n, a, width, slots=1) == 20  # never more than the episode
+    assert mac.slice_steps(120, lead, n, a, 2**20, slots=n) == 1  # never fewer than one

@@ -292,6 +292,17 @@ def own_soft_values(
 ALTERNATIVES_SLICE_BYTES = 2**24
 
 
+def slice_steps(steps: int, lead: tuple, n: int, a: int, width: int, slots: int) -> int:
+    """Time steps per slice of :func:`over_time`: as many as keep one layer of a slice's
+    alternatives within :data:`ALTERNATIVES_SLICE_BYTES`, at least one and at most ``steps``.
+
+    One step holds ``lead x N x A`` alternatives of ``slots`` slots' layers each, ``width``
+    floats per slot: ``slots = N`` for the whole joint actions (:func:`own_action_values`, a
+    utility on every slot), 1 for the soft values' own slot (:func:`own_soft_values`)."""
+    per_step_bytes = 4 * math.prod(lead) * n * a * slots * width
+    return int(min(steps, max(1, ALTERNATIVES_SLICE_BYTES // per_step_bytes)))
+
+
 def over_time(
     per_step,
     nets: MACNets,
@@ -301,10 +312,13 @@ def over_time(
     state: Array,
     avail: Array,
     alpha: Array,
+    *,
+    slots: int | None = None,
 ):
     """``per_step`` (:func:`own_action_values` or :func:`own_soft_values`) on ``[T, B, ...]``
     inputs, a slice of time steps at a time (``jax.lax.map``), with no gradient: the same
-    numbers in bounded memory.
+    numbers in bounded memory. ``slots``: how many slots of each alternative ``per_step``
+    holds (:func:`slice_steps`; ``N``, the whole joint action, when None).
 
     Their uses take none: FOP's soft values ``V_i`` enter its mixer only through the
     detached advantage (:class:`ignt_jax.nn.mixers.FOPMixer`), and the exact actor loss
@@ -315,12 +329,10 @@ def over_time(
     steps, lead = features.shape[0], features.shape[1:-2]
     n, a = u_onehot.shape[-2:]
     width = max(nets.transform.hidden, nets.utility.hidden_dim, nets.action_width)
-    per_step_bytes = 4 * math.prod(lead) * n * a * n * width
-    slice_steps = int(min(steps, max(1, ALTERNATIVES_SLICE_BYTES // per_step_bytes)))
     return jax.lax.map(
         lambda x: per_step(nets, critic, *x, alpha),
         (features, u_onehot, state, avail),
-        batch_size=slice_steps,
+        batch_size=slice_steps(steps, lead, n, a, width, n if slots is None else slots),
     )
 
 
@@ -520,7 +532,7 @@ def mac_losses(
         """One critic's joint value at ``u``, with FOP's soft values where its mixer needs them."""
         vs = None
         if nets.mixer.kind == "fop":
-            vs = over_time(own_soft_values, nets, critic, f, u, state, av, alpha)
+            vs = over_time(own_soft_values, nets, critic, f, u, state, av, alpha, slots=1)
         return joint_value(nets, critic, f, u, state, vs)
 
     each_critic = jax.vmap(values, in_axes=(0, 0, None, None, None))  # JointValue, leaves [C, ...]
