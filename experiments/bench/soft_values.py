@@ -1,6 +1,8 @@
 """FOP's soft values computed alone (``mac.own_soft_values``) against reading them off every
 agent's whole transformed alternatives (``mac.own_action_values``, every slot and the mixer),
-in the update of FOP's IGNT-MAC forms; FOP's own update as the reference.
+in the update of FOP's IGNT-MAC forms; FOP's own update as the reference. The values alone are
+timed twice: in ``mac.over_time`` slices sized by their own slot (as trained) and by the whole
+alternatives' ``N`` slots (``alone_n_slot_slices``, as before the slices followed the slot).
 
 Each variant's update (loss, gradient and optimiser step) is compiled once and timed on one
 synthetic batch of ``--batch`` full-length episodes, the variants in turn for ``--rounds``
@@ -56,13 +58,23 @@ def from_whole_alternatives(*args):
     return mac.own_action_values(*args)[2]
 
 
-def compiled_update(env_name: str, algo: str, estimator: str, batch: Episode, soft_values):
-    """``(update, learner)``: ``algo``'s update compiled for ``batch``, traced with
-    ``soft_values`` in place of ``mac.own_soft_values``."""
+def slices_of_n_slots(steps, lead, n, a, width, slots):
+    """:func:`mac.slice_steps` for the whole alternatives' ``N`` slots, whatever ``slots``."""
+    return ORIGINAL_SLICE_STEPS(steps, lead, n, a, width, n)
+
+
+ORIGINAL_SLICE_STEPS = mac.slice_steps
+
+
+def compiled_update(env_name: str, algo: str, estimator: str, batch: Episode, patches: dict):
+    """``(update, learner)``: ``algo``'s update compiled for ``batch``, traced with ``mac``'s
+    functions named in ``patches`` replaced by their values."""
     config = preset("pymarl", algo=algo, env=env_name, actor_estimator=estimator)
     algorithm = make_algorithm(config, envs.make(env_name))
     learner = algorithm.init(jax.random.PRNGKey(0))
-    original, mac.own_soft_values = mac.own_soft_values, soft_values
+    originals = {name: getattr(mac, name) for name in patches}
+    for name, fn in patches.items():
+        setattr(mac, name, fn)
     try:
         update = (
             jax.jit(algorithm.update)
@@ -70,8 +82,16 @@ def compiled_update(env_name: str, algo: str, estimator: str, batch: Episode, so
             .compile()
         )
     finally:
-        mac.own_soft_values = original
+        for name, fn in originals.items():
+            setattr(mac, name, fn)
     return update, learner
+
+
+VARIANTS = {
+    "alone": {},
+    "alone_n_slot_slices": {"slice_steps": slices_of_n_slots},
+    "whole": {"own_soft_values": from_whole_alternatives, "slice_steps": slices_of_n_slots},
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -84,10 +104,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     batch = synthetic_batch(envs.make(args.env), args.batch)
     compile_for = lambda algo, fn: compiled_update(args.env, algo, args.estimator, batch, fn)  # noqa: E731
-    updates = {"fop": compile_for("fop", mac.own_soft_values)}
+    updates = {"fop": compile_for("fop", {})}
     for algo in args.algos:
-        for name, fn in (("alone", mac.own_soft_values), ("whole", from_whole_alternatives)):
-            updates[f"{algo}:{name}"] = compile_for(algo, fn)
+        for name, patches in VARIANTS.items():
+            updates[f"{algo}:{name}"] = compile_for(algo, patches)
     times: dict[str, list[float]] = {k: [] for k in updates}
     for r in range(args.rounds):
         for name, (update, learner) in updates.items():
