@@ -289,7 +289,10 @@ def own_soft_values(
 # slice's layer at most this many bytes per seed: on 3s_vs_5z (4 seeds, 250 steps) the
 # compiled chunk of fop_ignt needed 10.2 GB of temporaries with 256 MB slices (the whole
 # episode at once) and 2.2 GB with 16 MB slices (XLA keeps several layers of a slice alive).
-ALTERNATIVES_SLICE_BYTES = 2**24
+# Short slices are also faster, as their layers stay in the CPU's caches: fop_ignt's update on
+# 3s_vs_5z took 2.5 s with 1 MB slices (one step) against 3.9 s with 16 MB (30 steps), and
+# 2.7-2.9 s with 2-4 MB (experiments/bench/alternative_slices.py).
+ALTERNATIVES_SLICE_BYTES = 2**20
 
 
 def slice_steps(steps: int, lead: tuple, n: int, a: int, width: int, slots: int) -> int:
