@@ -22,14 +22,11 @@ if __name__ == "__main__" and not __package__:
 
 import argparse
 import json
-import time
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 import envs
-from experiments.bench.soft_values import compiled_update, synthetic_batch
+from experiments.bench.soft_values import compiled_update, synthetic_batch, time_in_turn
 from ignt_jax.algos import mac
 
 
@@ -58,12 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         for mb, size in sizes.items()
     }
-    times: dict[str, list[float]] = {mb: [] for mb in updates}
-    for r in range(args.rounds):
-        for mb, (update, learner) in updates.items():
-            start = time.perf_counter()
-            jax.block_until_ready(update(learner, batch, jax.random.PRNGKey(r), jnp.int32(1000)))
-            times[mb].append(time.perf_counter() - start)
+    times = time_in_turn(updates, batch, args.rounds)
     base = float(np.median(times[default]))
     report = {
         mb: {

@@ -87,6 +87,18 @@ def compiled_update(env_name: str, algo: str, estimator: str, batch: Episode, pa
     return update, learner
 
 
+def time_in_turn(updates: dict, batch: Episode, rounds: int) -> dict[str, list[float]]:
+    """Seconds per update of each ``name: (update, learner)``, the updates run in turn for
+    ``rounds`` rounds (so the drift of a shared machine hits them alike)."""
+    times: dict[str, list[float]] = {name: [] for name in updates}
+    for r in range(rounds):
+        for name, (update, learner) in updates.items():
+            start = time.perf_counter()
+            jax.block_until_ready(update(learner, batch, jax.random.PRNGKey(r), jnp.int32(1000)))
+            times[name].append(time.perf_counter() - start)
+    return times
+
+
 VARIANTS = {
     "alone": {},
     "alone_n_slot_slices": {"slice_steps": slices_of_n_slots},
@@ -108,12 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     for algo in args.algos:
         for name, patches in VARIANTS.items():
             updates[f"{algo}:{name}"] = compile_for(algo, patches)
-    times: dict[str, list[float]] = {k: [] for k in updates}
-    for r in range(args.rounds):
-        for name, (update, learner) in updates.items():
-            start = time.perf_counter()
-            jax.block_until_ready(update(learner, batch, jax.random.PRNGKey(r), jnp.int32(1000)))
-            times[name].append(time.perf_counter() - start)
+    times = time_in_turn(updates, batch, args.rounds)
     fop = float(np.median(times["fop"]))
     report = {
         name: {
