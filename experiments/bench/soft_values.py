@@ -58,12 +58,12 @@ def from_whole_alternatives(*args):
     return mac.own_action_values(*args)[2]
 
 
+ORIGINAL_SLICE_STEPS = mac.slice_steps  # kept before any variant patches it
+
+
 def slices_of_n_slots(steps, lead, n, a, width, slots):
     """:func:`mac.slice_steps` for the whole alternatives' ``N`` slots, whatever ``slots``."""
     return ORIGINAL_SLICE_STEPS(steps, lead, n, a, width, n)
-
-
-ORIGINAL_SLICE_STEPS = mac.slice_steps
 
 
 def compiled_update(env_name: str, algo: str, estimator: str, batch: Episode, patches: dict):
