@@ -40,3 +40,35 @@ def test_hours_per_1e6_steps_count_every_seed():
     # 1000 env steps/s summed over 4 seeds: each seed takes 250/s, 1e6 steps in 4000 s.
     assert ignt_speed.hours_per_1e6(1000.0, 4) == round(4000 / 3600, 2)
     assert ignt_speed.hours_per_1e6(1000.0, 1) == round(1000 / 3600, 2)
+
+
+def test_an_updates_multiply_accumulates_count_every_trip_of_a_scan():
+    import jax
+    import jax.numpy as jnp
+
+    from experiments.bench.update_cost import count_ops
+
+    x, w = jnp.ones((3, 4)), jnp.ones((4, 2))
+
+    def unrolled(w):  # 5 trips of a [3, 4] x [4, 2] matmul: 5 * 3 * 2 * 4 MACs
+        return jax.lax.scan(lambda c, _: (c + jnp.sum(x @ w), None), 0.0, None, length=5)[0]
+
+    assert count_ops(jax.make_jaxpr(unrolled)(w).jaxpr)["macs"] == 120
+
+    def recurrent(v):  # c <- tanh(c v), [3, 4] x [4, 4], 5 trips: 5 * 48 MACs forward
+        c = jax.lax.scan(lambda c, _: (jnp.tanh(c @ v), None), x, None, length=5)[0]
+        return jnp.sum(c)
+
+    # Its gradient adds, per trip, dc = g v^T and dv += c^T g (48 MACs each).
+    assert count_ops(jax.make_jaxpr(jax.grad(recurrent))(0.1 * jnp.eye(4)).jaxpr)["macs"] == 720
+
+    def branches(p, w):  # a cond counts its costliest branch: [3, 4] x [4, 2] = 24 MACs
+        return jax.lax.cond(p, lambda: jnp.sum(x @ w), lambda: jnp.sum(w))
+
+    assert count_ops(jax.make_jaxpr(branches)(True, w).jaxpr)["macs"] == 24
+
+    def looped(w):  # a while loop's trip count is unknown: its body counts once, flagged
+        return jax.lax.while_loop(lambda c: c[0] < 3, lambda c: (c[0] + 1, c[1] @ w @ w.T), (0, x))
+
+    counted = count_ops(jax.make_jaxpr(looped)(w).jaxpr)
+    assert counted["uncounted_loops"] == 1 and counted["macs"] == 3 * 2 * 4 + 3 * 4 * 2
