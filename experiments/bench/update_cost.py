@@ -141,10 +141,10 @@ def main(argv: list[str] | None = None) -> int:
                 "x_over_this_ms": round(np.median(times[args.x]) * 1e3 / ms, 3),
             }
         report[name] = row
+    header = {"env": args.env, "preset": args.preset, "x": args.x, "estimator": args.estimator}
     print(
         json.dumps(
-            {"env": args.env, "batch": args.batch, "rounds": args.rounds, "updates": report},
-            indent=1,
+            header | {"batch": args.batch, "rounds": args.rounds, "updates": report}, indent=1
         )
     )
     return 0
