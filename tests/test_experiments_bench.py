@@ -3,7 +3,8 @@ count."""
 
 import sys
 
-from experiments.bench import child, ignt_speed, peer_jaxmarl
+from experiments.bench import child, cost_variants, ignt_speed, peer_jaxmarl
+from ignt_jax.config import preset
 
 
 def test_a_function_runs_in_a_fresh_child_process_and_returns_its_json():
@@ -72,3 +73,16 @@ def test_an_updates_multiply_accumulates_count_every_trip_of_a_scan():
 
     counted = count_ops(jax.make_jaxpr(looped)(w).jaxpr)
     assert counted["uncounted_loops"] == 1 and counted["macs"] == 3 * 2 * 4 + 3 * 4 * 2
+
+
+def test_every_cost_variant_is_a_valid_config_of_its_x():
+    for x in ("vdn", "qmix", "qtran", "fop"):
+        variants = cost_variants.cost_variants(x, "sample", 48)
+        assert variants[x] == (x, {})  # X itself, at its preset
+        for name, (algo, overrides) in variants.items():
+            config = preset("pymarl", algo=algo, env="smac:8m", **overrides)
+            assert config.algo.startswith(x)
+            if "width48" in name:
+                assert config.transform_hidden == 48
+            assert (config.actor_torso == "critic") == ("critic-torso" in name)
+            assert (config.transform_trunk == "shared") == ("shared" in name)

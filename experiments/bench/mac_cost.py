@@ -1,7 +1,6 @@
-"""What IGNT-MAC's parts cost against X: the actor-critic without the transform (X_mac), with
-its actors on their own recurrent network or on the critic's (``actor_torso``); X_ignt at
-the default transform width and at ``--narrow``, with separate g/h trunks or a shared one
-(``transform_trunk``). All compiled in one child process and their chunks timed in turn
+"""What IGNT-MAC's parts cost against X in training: ``cost_variants``' table (X_mac with
+either actor torso, X_ignt at the default width and at ``--narrow``, with a shared g/h trunk
+and with the critic's torso). All compiled in one child process and their chunks timed in turn
 (``ignt_speed``'s worker). Prints JSON: each variant's env-steps/s per round and the median
 over rounds of its rate over X's in the same round.
 
@@ -19,6 +18,7 @@ if __name__ == "__main__" and not __package__:
 import argparse
 import json
 
+from experiments.bench.cost_variants import cost_variants
 from experiments.bench.ignt_speed import fields_for, paired_ratio, run_worker
 
 
@@ -41,23 +41,9 @@ def main(argv: list[str] | None = None) -> int:
             args.preset, algo, args.env, args.chunk_iterations, buffer_size=args.buffer_size, **over
         )
 
-    x, est = args.algo, {"actor_estimator": args.estimator}
-    narrow, torso, shared = (
-        {"transform_hidden": args.narrow},
-        {"actor_torso": "critic"},
-        {"transform_trunk": "shared"},
-    )
     variants = {
-        x: fields(x),
-        f"{x}_mac": fields(f"{x}_mac", **est),
-        f"{x}_mac:critic-torso": fields(f"{x}_mac", **torso, **est),
-        f"{x}_ignt": fields(f"{x}_ignt", **est),
-        f"{x}_ignt:width{args.narrow}": fields(f"{x}_ignt", **narrow, **est),
-        f"{x}_ignt:shared,width{args.narrow}": fields(f"{x}_ignt", **shared, **narrow, **est),
-        f"{x}_ignt:critic-torso": fields(f"{x}_ignt", **torso, **est),
-        f"{x}_ignt:critic-torso,shared,width{args.narrow}": fields(
-            f"{x}_ignt", **torso, **shared, **narrow, **est
-        ),
+        name: fields(algo, **overrides)
+        for name, (algo, overrides) in cost_variants(args.algo, args.estimator, args.narrow).items()
     }
     result = run_worker(
         {"variants": variants, "rounds": args.rounds, "warmup": args.warmup}, args.timeout
@@ -68,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     report = {
         name: {
             "steps_per_s": [round(r, 1) for r in run["rates"]],
-            "ratio": round(paired_ratio(run, result[x]), 3),
+            "ratio": round(paired_ratio(run, result[args.algo]), 3),
             "compile_s": run["compile_s"],
         }
         for name, run in result.items()

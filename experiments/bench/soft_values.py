@@ -22,6 +22,7 @@ if __name__ == "__main__" and not __package__:
 import argparse
 import json
 import time
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -66,21 +67,29 @@ def slices_of_n_slots(steps, lead, n, a, width, slots):
     return ORIGINAL_SLICE_STEPS(steps, lead, n, a, width, n)
 
 
-def compiled_update(env_name: str, algo: str, estimator: str, batch: Episode, patches: dict):
-    """``(update, learner)``: ``algo``'s update compiled for ``batch``, traced with ``mac``'s
-    functions named in ``patches`` replaced by their values."""
-    config = preset("pymarl", algo=algo, env=env_name, actor_estimator=estimator)
+def update_call(
+    preset_name: str, env_name: str, algo: str, overrides: dict, batch: Episode
+) -> tuple[Any, Any, tuple]:
+    """``(algorithm, learner, args)``: ``algo`` on ``env_name`` under ``preset_name`` with the
+    config ``overrides``, its fresh learner, and the arguments of one update on ``batch``
+    (``algorithm.update(*args)``)."""
+    config = preset(preset_name, algo=algo, env=env_name, **overrides)
     algorithm = make_algorithm(config, envs.make(env_name))
     learner = algorithm.init(jax.random.PRNGKey(0))
+    return algorithm, learner, (learner, batch, jax.random.PRNGKey(1), jnp.int32(1000))
+
+
+def compiled_update(env_name: str, algo: str, estimator: str, batch: Episode, patches: dict):
+    """``(update, learner)``: ``algo``'s update under ``pymarl`` compiled for ``batch``, traced
+    with ``mac``'s functions named in ``patches`` replaced by their values."""
+    algorithm, learner, args = update_call(
+        "pymarl", env_name, algo, {"actor_estimator": estimator}, batch
+    )
     originals = {name: getattr(mac, name) for name in patches}
     for name, fn in patches.items():
         setattr(mac, name, fn)
     try:
-        update = (
-            jax.jit(algorithm.update)
-            .lower(learner, batch, jax.random.PRNGKey(1), jnp.int32(1000))
-            .compile()
-        )
+        update = jax.jit(algorithm.update).lower(*args).compile()
     finally:
         for name, fn in originals.items():
             setattr(mac, name, fn)
@@ -89,7 +98,10 @@ def compiled_update(env_name: str, algo: str, estimator: str, batch: Episode, pa
 
 def time_in_turn(updates: dict, batch: Episode, rounds: int) -> dict[str, list[float]]:
     """Seconds per update of each ``name: (update, learner)``, the updates run in turn for
-    ``rounds`` rounds (so the drift of a shared machine hits them alike)."""
+    ``rounds`` rounds (so the drift of a shared machine hits them alike), after one untimed
+    call each (an executable's first call also allocates its buffers)."""
+    for update, learner in updates.values():
+        jax.block_until_ready(update(learner, batch, jax.random.PRNGKey(0), jnp.int32(1000)))
     times: dict[str, list[float]] = {name: [] for name in updates}
     for r in range(rounds):
         for name, (update, learner) in updates.items():

@@ -27,14 +27,12 @@ import json
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jax.extend import core as jax_core
 
 import envs
-from experiments.bench.soft_values import synthetic_batch, time_in_turn
-from ignt_jax.algos import make_algorithm
-from ignt_jax.config import preset
+from experiments.bench.cost_variants import cost_variants
+from experiments.bench.soft_values import synthetic_batch, time_in_turn, update_call
 
 
 def _sub_jaxprs(params: dict[str, Any]) -> list[jax_core.Jaxpr]:
@@ -80,33 +78,6 @@ def count_ops(jaxpr: jax_core.Jaxpr, times: float = 1.0) -> dict[str, float]:
     return total
 
 
-def traced_update(
-    preset_name: str, env_name: str, algo: str, overrides: dict, batch
-) -> tuple[Any, Any, Any]:
-    """``(algorithm, learner, args)`` of ``algo``'s update under ``preset_name`` with
-    ``overrides``."""
-    config = preset(preset_name, algo=algo, env=env_name, **overrides)
-    algorithm = make_algorithm(config, envs.make(env_name))
-    learner = algorithm.init(jax.random.PRNGKey(0))
-    return algorithm, learner, (learner, batch, jax.random.PRNGKey(1), jnp.int32(1000))
-
-
-def variants_of(x: str, estimator: str, narrow: int) -> dict[str, tuple[str, dict]]:
-    """X, X_mac (own and critic torso) and X_ignt at the default width, at ``narrow`` with a
-    shared g/h trunk, and that with the critic's torso: ``name -> (algo, overrides)``."""
-    est = {"actor_estimator": estimator}
-    cheap = {"transform_hidden": narrow, "transform_trunk": "shared"}
-    torso = {"actor_torso": "critic"}
-    return {
-        x: (x, {}),
-        f"{x}_mac": (f"{x}_mac", est),
-        f"{x}_mac:critic-torso": (f"{x}_mac", est | torso),
-        f"{x}_ignt": (f"{x}_ignt", est),
-        f"{x}_ignt:shared,width{narrow}": (f"{x}_ignt", est | cheap),
-        f"{x}_ignt:critic-torso,shared,width{narrow}": (f"{x}_ignt", est | cheap | torso),
-    }
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env", default="smac:8m")
@@ -119,8 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     batch = synthetic_batch(envs.make(args.env), args.batch)
     counts, updates = {}, {}
-    for name, (algo, overrides) in variants_of(args.x, args.estimator, args.narrow).items():
-        algorithm, learner, call = traced_update(args.preset, args.env, algo, overrides, batch)
+    for name, (algo, overrides) in cost_variants(args.x, args.estimator, args.narrow).items():
+        algorithm, learner, call = update_call(args.preset, args.env, algo, overrides, batch)
         counts[name] = count_ops(jax.make_jaxpr(algorithm.update)(*call).jaxpr)
         if args.rounds:
             updates[name] = (jax.jit(algorithm.update).lower(*call).compile(), learner)
