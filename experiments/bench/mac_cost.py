@@ -34,6 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=4, help="chunks before timing (fill the replay)")
     p.add_argument("--buffer-size", type=int, default=500)
     p.add_argument("--timeout", type=float, default=3000.0)
+    p.add_argument("--only", nargs="+", help="these variants (by name) beside X, not all")
     args = p.parse_args(argv)
 
     def fields(algo: str, **over) -> dict:
@@ -41,9 +42,14 @@ def main(argv: list[str] | None = None) -> int:
             args.preset, algo, args.env, args.chunk_iterations, buffer_size=args.buffer_size, **over
         )
 
+    table = cost_variants(args.algo, args.estimator, args.narrow)
+    unknown = sorted(set(args.only or ()) - set(table))
+    if unknown:
+        p.error(f"--only: no variant {', '.join(unknown)}; the variants are {', '.join(table)}")
     variants = {
         name: fields(algo, **overrides)
-        for name, (algo, overrides) in cost_variants(args.algo, args.estimator, args.narrow).items()
+        for name, (algo, overrides) in table.items()
+        if not args.only or name in args.only or name == args.algo
     }
     result = run_worker(
         {"variants": variants, "rounds": args.rounds, "warmup": args.warmup}, args.timeout
