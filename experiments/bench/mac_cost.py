@@ -1,8 +1,12 @@
 """What IGNT-MAC's parts cost against X in training: ``cost_variants``' table (X_mac with
 either actor torso, X_ignt at the default width and at ``--narrow``, with a shared g/h trunk
 and with the critic's torso). All compiled in one child process and their chunks timed in turn
-(``ignt_speed``'s worker). Prints JSON: each variant's env-steps/s per round and the median
-over rounds of its rate over X's in the same round.
+(``ignt_speed``'s worker). Prints JSON: each variant's env-steps/s per round, the median
+over rounds of its rate over X's in the same round (``ratio``), its mean episode length, and
+the median of X's chunk time over its own (``chunk_time_ratio``). Every chunk collects the same
+number of episodes and makes the same number of updates, so the second ratio is the cost of
+the same work; the first also counts the env steps those episodes hold, which differ where
+the variants' policies end episodes sooner or later.
 
     python experiments/bench/mac_cost.py --env smac:8m --algo vdn
 """
@@ -17,6 +21,7 @@ if __name__ == "__main__" and not __package__:
 
 import argparse
 import json
+import statistics
 
 from experiments.bench.cost_variants import cost_variants
 from experiments.bench.ignt_speed import fields_for, paired_ratio, run_worker
@@ -61,6 +66,13 @@ def main(argv: list[str] | None = None) -> int:
         name: {
             "steps_per_s": [round(r, 1) for r in run["rates"]],
             "ratio": round(paired_ratio(run, result[args.algo]), 3),
+            "mean_episode_length": round(run["mean_episode_length"], 1),
+            "chunk_time_ratio": round(
+                statistics.median(
+                    b / a for a, b in zip(run["chunk_s"], result[args.algo]["chunk_s"])
+                ),
+                3,
+            ),
             "compile_s": run["compile_s"],
         }
         for name, run in result.items()
