@@ -43,6 +43,15 @@ def test_hours_per_1e6_steps_count_every_seed():
     assert ignt_speed.hours_per_1e6(1000.0, 1) == round(1000 / 3600, 2)
 
 
+def test_the_chunk_time_ratio_compares_the_same_work_whatever_the_episode_lengths():
+    # Round by round: X's chunks take 1 s and collect 30 steps; the variant's take 2 s, then
+    # 4 s, then 2 s, and collect 20 steps (shorter episodes, the same episodes and updates).
+    x = {"chunk_s": [1.0, 1.0, 1.0], "rates": [30.0, 30.0, 30.0]}
+    variant = {"chunk_s": [2.0, 4.0, 2.0], "rates": [10.0, 5.0, 10.0]}
+    assert ignt_speed.chunk_time_ratio(variant, x) == 0.5  # the median of 0.5, 0.25, 0.5
+    assert ignt_speed.paired_ratio(variant, x) == 1 / 3  # per env step: 10/30
+
+
 def test_an_updates_multiply_accumulates_count_every_trip_of_a_scan():
     import jax
     import jax.numpy as jnp

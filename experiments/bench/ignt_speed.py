@@ -9,7 +9,9 @@ Prints one JSON object (``--out FILE`` also writes it).
   the drift of a shared machine hits them alike. A chunk's rate is its real env steps over
   its wall time; ``ratio`` is the median over the rounds of X_ignt's rate over X's in the same
   round. Targets (issue 14): smac:8m ``sample`` >= 0.5x, ``exact`` >= 0.2x; MPE ``sample``
-  >= 0.7x.
+  >= 0.7x. Beside it, ``<estimator>_chunk_time``: X's chunk time over X_ignt's, the cost of
+  the same episodes and updates, and each variant's mean episode length (a variant whose
+  episodes are shorter takes fewer env steps for the same work).
 * ``--hours-table``: hours per 1e6 env steps (per seed: a 4-seed run's wall time until every
   seed has taken 1e6 steps) for every algorithm on ``smac:1c3s5z``, ``3s_vs_5z``, ``MMM2``,
   ``8m``, with 1 and 4 vmapped seeds, under ``pymarl`` (8 updates per 8 episodes) and
@@ -154,6 +156,12 @@ def paired_ratio(run: dict[str, Any], base: dict[str, Any]) -> float:
     return statistics.median(a / b for a, b in zip(run["rates"], base["rates"]))
 
 
+def chunk_time_ratio(run: dict[str, Any], base: dict[str, Any]) -> float:
+    """The median over rounds of ``base``'s chunk time over ``run``'s in the same round: the
+    cost of the same episodes and updates, whatever the env steps those episodes hold."""
+    return statistics.median(b / a for a, b in zip(run["chunk_s"], base["chunk_s"]))
+
+
 # ----- the two reports ----------------------------------------------------------------------
 def ratios_report(args: argparse.Namespace) -> dict[str, Any]:
     table: dict[str, Any] = {}
@@ -177,11 +185,16 @@ def ratios_report(args: argparse.Namespace) -> dict[str, Any]:
             if "error" in result:
                 table[env][x] = {"error": result["error"][-300:]}
                 continue
-            row = {f"{x}_steps_per_s": round(median_rate(result[x]))}
+            row = {
+                f"{x}_steps_per_s": round(median_rate(result[x])),
+                f"{x}_mean_episode_length": round(result[x]["mean_episode_length"], 1),
+            }
             for est in args.estimators:
                 run = result[f"{x}_ignt:{est}"]
                 row[f"ignt_{est}_steps_per_s"] = round(median_rate(run))
                 row[est] = round(paired_ratio(run, result[x]), 3)
+                row[f"{est}_chunk_time"] = round(chunk_time_ratio(run, result[x]), 3)
+                row[f"{est}_mean_episode_length"] = round(run["mean_episode_length"], 1)
             table[env][x] = row
             _log(json.dumps(row))
     targets = {

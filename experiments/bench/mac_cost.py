@@ -21,10 +21,9 @@ if __name__ == "__main__" and not __package__:
 
 import argparse
 import json
-import statistics
 
 from experiments.bench.cost_variants import cost_variants
-from experiments.bench.ignt_speed import fields_for, paired_ratio, run_worker
+from experiments.bench.ignt_speed import chunk_time_ratio, fields_for, paired_ratio, run_worker
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,12 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             "steps_per_s": [round(r, 1) for r in run["rates"]],
             "ratio": round(paired_ratio(run, result[args.algo]), 3),
             "mean_episode_length": round(run["mean_episode_length"], 1),
-            "chunk_time_ratio": round(
-                statistics.median(
-                    b / a for a, b in zip(run["chunk_s"], result[args.algo]["chunk_s"])
-                ),
-                3,
-            ),
+            "chunk_time_ratio": round(chunk_time_ratio(run, result[args.algo]), 3),
             "compile_s": run["compile_s"],
         }
         for name, run in result.items()
