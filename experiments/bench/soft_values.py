@@ -100,14 +100,13 @@ def time_in_turn(updates: dict, batch: Episode, rounds: int) -> dict[str, list[f
     """Seconds per update of each ``name: (update, learner)``, the updates run in turn for
     ``rounds`` rounds (so the drift of a shared machine hits them alike), after one untimed
     call each (an executable's first call also allocates its buffers)."""
-    for update, learner in updates.values():
-        jax.block_until_ready(update(learner, batch, jax.random.PRNGKey(0), jnp.int32(1000)))
     times: dict[str, list[float]] = {name: [] for name in updates}
-    for r in range(rounds):
+    for r in range(-1, rounds):  # round -1: the untimed first calls
         for name, (update, learner) in updates.items():
             start = time.perf_counter()
             jax.block_until_ready(update(learner, batch, jax.random.PRNGKey(r), jnp.int32(1000)))
-            times[name].append(time.perf_counter() - start)
+            if r >= 0:
+                times[name].append(time.perf_counter() - start)
     return times
 
 
