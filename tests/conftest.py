@@ -20,3 +20,10 @@ _cache = os.environ.get(
 if _cache != "off":
     jax.config.update("jax_compilation_cache_dir", _cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def pytest_xdist_auto_num_workers(config) -> int:
+    """``-n auto`` (pyproject's addopts): one test process per core, at most 4. The suite is
+    dominated by XLA compiles, each on one core, and each process holds its own compiled
+    programs (up to about 3 GB), so more processes would cost memory and gain little."""
+    return max(1, min(os.cpu_count() or 1, 4))
