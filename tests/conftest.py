@@ -23,7 +23,7 @@ if _cache != "off":
 
 
 def pytest_xdist_auto_num_workers(config) -> int:
-    """``-n auto`` (pyproject's addopts): one test process per core, at most 4. The suite is
-    dominated by XLA compiles, each on one core, and each process holds its own compiled
-    programs (up to about 3 GB), so more processes would cost memory and gain little."""
+    """``-n auto`` (pyproject's addopts): one test process per core, at most 4. Each process
+    holds its own compiled programs (up to about 3 GB), so more would cost memory and gain
+    little."""
     return max(1, min(os.cpu_count() or 1, 4))
