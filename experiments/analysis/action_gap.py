@@ -1,0 +1,230 @@
+"""How far apart a run's critic puts each agent's actions, on the run's own replayed episodes.
+
+For every real step and every agent with at least two available actions, the spread of the
+agent's action values over its available actions (``max - min``) is the signal its policy can
+follow: a value-based agent acts greedily on ``Q_i(τ_i, ·)``; an IGNT-MAC actor's exact
+objective (Eq. 15) is minimised by ``softmax(Q_jt(τ, F(u^{i←a})) / α)`` over its actions
+``a``, the other agents' fixed; FOP's actor by ``softmax(Q_i(o_i, ·) / α)``. The script
+loads a run directory's latest checkpoint with the last ``--episodes`` replayed episodes of
+each seed (not the whole replay) and prints one JSON object per run, one value per seed, each
+seed's networks on its own episodes:
+
+* ``gap``: the mean over those agent-steps of the spread (value-based agents: ``Q_i``;
+  IGNT-MAC: critic 0's ``Q_jt`` over the agent's alternatives, the others at the taken
+  actions; FOP: the minimum over its critics of ``Q_i``);
+* for the actor-critics also ``alpha`` at the checkpoint, ``gap_over_alpha``, the
+  policies' entropy ``entropy`` and the entropy of ``softmax(own values / α)`` (``critic_softmax_entropy``,
+  the policy the exact actor objective is minimised by), and ``argmax_agreement``, how often
+  the policy's mode is the critic's best action.
+
+``python experiments/analysis/action_gap.py RUN_DIR [RUN_DIR ...] [--episodes 32]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from ignt_jax.algos import fop, mac
+from ignt_jax.algos.common import episode_inputs
+from ignt_jax.algos.episode import Episode, time_major
+from ignt_jax.algos.soft import Temperature, temperature
+from ignt_jax.config import Config
+from ignt_jax.io.checkpoint import latest_checkpoint, load_metadata, restore_checkpoint
+from ignt_jax.nn.networks import RecurrentAgent, categorical_log_probs, unroll
+from ignt_jax.training.loop import make_train, seed_keys, vmap_seeds
+
+Array = jax.Array
+REPLAY = "buffer/data/"  # the replay's leaves in a checkpoint
+
+
+def load_recent(run_dir: Path, episodes: int):
+    """``(config, env, carry)``: the run's config and its latest checkpoint's carry, the
+    replay cut to each seed's ``episodes`` newest slots in the order they were written (never
+    the whole replay: a first pass reads the rest of the carry and the insert positions)."""
+    config = Config.from_dict(json.loads((run_dir / "config.json").read_text()))
+    env = envs.make(config.env, **config.env_params)
+    found = latest_checkpoint(run_dir / "checkpoints")
+    if found is None:
+        raise SystemExit(f"{run_dir}: no checkpoint")
+    _, path = found
+    filled = load_metadata(path)["buffer_filled"]
+    init, _, _ = make_train(config, env)
+    shapes = jax.eval_shape(jax.jit(vmap_seeds(init)), seed_keys(config))
+    data = jax.tree.map(
+        lambda x: jax.ShapeDtypeStruct((x.shape[0], filled, *x.shape[2:]), x.dtype),
+        shapes.buffer.data,
+    )
+    template = shapes.replace(buffer=shapes.buffer.replace(data=data))
+
+    def restore(replay_slots: np.ndarray | None):
+        """One pass over the file: the replay's ``replay_slots`` alone, or (None) the rest."""
+
+        def fill(leaf: str, pieces) -> np.ndarray:
+            if leaf.startswith(REPLAY) == (replay_slots is None):
+                return np.empty(0)  # read in the other pass
+            return read_slots(pieces, replay_slots)
+
+        return restore_checkpoint(path, template, fill=fill)
+
+    carry = restore(None)
+    ends = np.asarray(carry.buffer.insert_pos) if filled >= config.buffer_size else None
+    k = min(episodes, filled)
+    if ends is None:
+        slots = np.broadcast_to(np.arange(filled - k, filled), (config.seeds, k))
+    else:  # wrapped: the newest slot of seed s is just before its insert position
+        slots = (ends[:, None] - k + np.arange(k)) % filled
+    replay = restore(slots).buffer.data
+    return config, env, carry.replace(buffer=carry.buffer.replace(data=replay))
+
+
+def read_slots(pieces, slots: np.ndarray | None) -> np.ndarray:
+    """A leaf from its ``((i, j), leaf[i, j : j + m])`` pieces: whole (``slots`` None), or
+    row ``i``'s slots ``slots[i]`` in that order (``[S, K, ...]``)."""
+    rows: dict[int, list] = {}
+    for index, block in pieces:
+        if not index:
+            return block
+        i, j = index
+        if slots is not None:
+            inside = (slots[i] >= j) & (slots[i] < j + len(block))
+            block = (np.flatnonzero(inside), block[slots[i][inside] - j])
+        rows.setdefault(i, []).append(block)
+    if slots is None:
+        return np.stack([np.concatenate(rows[i]) for i in sorted(rows)])
+    first = rows[0][0][1]
+    out = np.empty((len(rows), slots.shape[1], *first.shape[1:]), first.dtype)
+    for i, parts in rows.items():
+        for where, values in parts:
+            out[i, where] = values
+    return out
+
+
+def seed_batch(data: Episode, seed: int) -> Episode:
+    """Seed ``seed``'s slots of ``[S, K, ...]`` replay data as time-major ``[T(+1), K, ...]``
+    episodes."""
+    return time_major(jax.tree.map(lambda x: jnp.asarray(x[seed]), data))
+
+
+def spread(values: Array, avail: Array) -> Array:
+    """``max - min`` of ``values [..., A]`` over the available actions."""
+    top = jnp.max(jnp.where(avail, values, -jnp.inf), axis=-1)
+    bottom = jnp.min(jnp.where(avail, values, jnp.inf), axis=-1)
+    return top - bottom
+
+
+def masked_entropy(log_p: Array, avail: Array) -> Array:
+    return -jnp.sum(jnp.where(avail, jnp.exp(log_p) * log_p, 0.0), axis=-1)
+
+
+def value_based(config: Config, env, params: dict, ep: Episode, t_env: Array) -> tuple:
+    """A value-based run's ``Q_i(τ_i, ·)`` ``[T, B, N, A]`` (no policy of its own)."""
+    del t_env
+    agent = RecurrentAgent(config.hidden_dim, env.n_actions)
+    h0 = jnp.zeros((ep.reward.shape[1], env.num_agents, config.hidden_dim))
+    qs, _ = unroll(agent, params["agent"], episode_inputs(ep), h0)
+    return qs[:-1], None, None
+
+
+def actor_critic(config: Config, env, params: dict, ep: Episode, t_env: Array) -> tuple:
+    """IGNT-MAC: critic 0's ``Q_jt`` at each agent's alternatives ``[T, B, N, A]`` (the
+    others at the taken actions; what Eq. 15 weighs the actions by), the actors'
+    log-probabilities and α."""
+    nets = mac.make_nets(config, env)
+    critic = jax.tree.map(lambda x: x[0], params["critic"])
+    alpha = temperature(Temperature.of(config), params["log_alpha"], t_env)
+    inputs = episode_inputs(ep)
+    h0 = jnp.zeros((ep.reward.shape[1], env.num_agents, nets.encoder.hidden_dim))
+    feats, _ = unroll(nets.encoder, critic["encoder"], inputs, h0)
+    actor_out, _ = unroll(nets.actor, params["actor"], inputs, h0)
+    u_taken = jax.nn.one_hot(ep.actions, nets.action_width)
+    q_alt, _, _ = mac.over_time(
+        mac.own_action_values,
+        nets,
+        critic,
+        feats[:-1],
+        u_taken,
+        ep.state[:-1],
+        ep.avail[:-1],
+        alpha,
+    )
+    return q_alt, categorical_log_probs(actor_out[:-1], ep.avail[:-1]), alpha
+
+
+def fop_critics(config: Config, env, params: dict, ep: Episode, t_env: Array) -> tuple:
+    """FOP: the minimum over its critics of ``Q_i(o_i, ·)`` (what its actor loss weighs the
+    actions by), its actors' log-probabilities before the ε-mixing, and α."""
+    nets = fop.make_fop_nets(config, env)
+    q = jnp.min(fop.critic_values(nets, params["critic"]["q"], ep.obs[:-1]), axis=0)
+    h0 = jnp.zeros((ep.reward.shape[1], env.num_agents, config.hidden_dim))
+    logits, _ = unroll(nets.actor, params["actor"], episode_inputs(ep)[:-1], h0)
+    alpha = temperature(Temperature.of(config), params["log_alpha"], t_env)
+    return q, categorical_log_probs(logits, ep.avail[:-1]), alpha
+
+
+PER_SEED = (
+    "gap",
+    "alpha",
+    "gap_over_alpha",
+    "entropy",
+    "critic_softmax_entropy",
+    "argmax_agreement",
+)
+VALUES = {"value": value_based, "mac": actor_critic, "fop": fop_critics}
+
+
+def report(run_dir: Path, episodes: int) -> dict:
+    """The run's figures, one value per seed, each seed's networks on its own episodes."""
+    config, env, carry = load_recent(run_dir, episodes)
+    out = {
+        "run": run_dir.name,
+        "algo": config.algo,
+        "env": config.env,
+        "env_steps": [int(t) for t in np.asarray(carry.t_env)],
+    }
+    for s in range(config.seeds):
+        ep = seed_batch(carry.buffer.data, s)
+        params = jax.tree.map(lambda x, s=s: x[s], carry.learner.params)
+        q, log_p, alpha = VALUES[config.family](config, env, params, ep, carry.t_env[s])
+        avail = ep.avail[:-1]
+        choice = (jnp.sum(avail, axis=-1) >= 2) & ep.mask[..., None]  # [T, K, N]
+        mean = lambda x, c=choice: float(jnp.sum(jnp.where(c, x, 0.0)) / jnp.sum(c))  # noqa: E731
+        figures = {"gap": mean(spread(q, avail))}
+        if log_p is not None:
+            alpha = float(alpha)
+            critic_log_p = jax.nn.log_softmax(jnp.where(avail, q / alpha, -jnp.inf), axis=-1)
+            best_q = jnp.argmax(jnp.where(avail, q, -jnp.inf), axis=-1)
+            mode = jnp.argmax(jnp.where(avail, log_p, -jnp.inf), axis=-1)
+            figures |= {
+                "alpha": alpha,
+                "gap_over_alpha": figures["gap"] / alpha,
+                "entropy": mean(masked_entropy(log_p, avail)),
+                "critic_softmax_entropy": mean(masked_entropy(critic_log_p, avail)),
+                "argmax_agreement": mean((best_q == mode).astype(jnp.float32)),
+            }
+        for key, value in figures.items():
+            out.setdefault(key, []).append(value)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("runs", nargs="+", type=Path)
+    p.add_argument("--episodes", type=int, default=32, help="replayed episodes per seed")
+    args = p.parse_args(argv)
+    for run in args.runs:
+        out = report(run, args.episodes)
+        rounded = {k: [round(x, 4) for x in v] if k in PER_SEED else v for k, v in out.items()}
+        print(json.dumps(rounded), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
