@@ -38,7 +38,12 @@ from ignt_jax.algos.episode import Episode, time_major
 from ignt_jax.algos.soft import Temperature, temperature
 from ignt_jax.config import Config
 from ignt_jax.io.checkpoint import latest_checkpoint, load_metadata, restore_checkpoint
-from ignt_jax.nn.networks import RecurrentAgent, categorical_log_probs, unroll
+from ignt_jax.nn.networks import (
+    RecurrentAgent,
+    categorical_log_probs,
+    masked_logits,
+    unroll,
+)
 from ignt_jax.training.loop import make_train, seed_keys, vmap_seeds
 
 Array = jax.Array
@@ -48,7 +53,7 @@ REPLAY = "buffer/data/"  # the replay's leaves in a checkpoint
 def load_recent(run_dir: Path, episodes: int):
     """``(config, env, carry)``: the run's config and its latest checkpoint's carry, the
     replay cut to each seed's ``episodes`` newest slots in the order they were written (never
-    the whole replay: a first pass reads the rest of the carry and the insert positions)."""
+    the whole replay; a wrapped replay takes a first pass for its insert positions)."""
     config = Config.from_dict(json.loads((run_dir / "config.json").read_text()))
     env = envs.make(config.env, **config.env_params)
     found = latest_checkpoint(run_dir / "checkpoints")
@@ -64,24 +69,25 @@ def load_recent(run_dir: Path, episodes: int):
     )
     template = shapes.replace(buffer=shapes.buffer.replace(data=data))
 
-    def restore(replay_slots: np.ndarray | None):
-        """One pass over the file: the replay's ``replay_slots`` alone, or (None) the rest."""
+    def restore(rest: bool, slots: np.ndarray | None):
+        """One pass over the file: the carry but the replay (``rest``), and the replay's
+        ``slots`` (None: not read in this pass)."""
 
         def fill(leaf: str, pieces) -> np.ndarray:
-            if leaf.startswith(REPLAY) == (replay_slots is None):
-                return np.empty(0)  # read in the other pass
-            return read_slots(pieces, replay_slots)
+            if leaf.startswith(REPLAY):
+                return np.empty(0) if slots is None else read_slots(pieces, slots)
+            return read_slots(pieces, None) if rest else np.empty(0)
 
         return restore_checkpoint(path, template, fill=fill)
 
-    carry = restore(None)
-    ends = np.asarray(carry.buffer.insert_pos) if filled >= config.buffer_size else None
     k = min(episodes, filled)
-    if ends is None:
+    if filled < config.buffer_size:  # not wrapped: the newest slots are the last filled
         slots = np.broadcast_to(np.arange(filled - k, filled), (config.seeds, k))
-    else:  # wrapped: the newest slot of seed s is just before its insert position
-        slots = (ends[:, None] - k + np.arange(k)) % filled
-    replay = restore(slots).buffer.data
+        return config, env, restore(True, slots)
+    # Wrapped: the newest slot of seed s is just before its insert position, read first.
+    carry = restore(True, None)
+    ends = np.asarray(carry.buffer.insert_pos)
+    replay = restore(False, (ends[:, None] - k + np.arange(k)) % filled).buffer.data
     return config, env, carry.replace(buffer=carry.buffer.replace(data=replay))
 
 
@@ -124,22 +130,21 @@ def masked_entropy(log_p: Array, avail: Array) -> Array:
     return -jnp.sum(jnp.where(avail, jnp.exp(log_p) * log_p, 0.0), axis=-1)
 
 
-def value_based(config: Config, env, params: dict, ep: Episode, t_env: Array) -> tuple:
+def value_based(config: Config, env, params: dict, ep: Episode, alpha: Array) -> tuple:
     """A value-based run's ``Q_i(τ_i, ·)`` ``[T, B, N, A]`` (no policy of its own)."""
-    del t_env
+    del alpha
     agent = RecurrentAgent(config.hidden_dim, env.n_actions)
     h0 = jnp.zeros((ep.reward.shape[1], env.num_agents, config.hidden_dim))
     qs, _ = unroll(agent, params["agent"], episode_inputs(ep), h0)
-    return qs[:-1], None, None
+    return qs[:-1], None
 
 
-def actor_critic(config: Config, env, params: dict, ep: Episode, t_env: Array) -> tuple:
+def actor_critic(config: Config, env, params: dict, ep: Episode, alpha: Array) -> tuple:
     """IGNT-MAC: critic 0's ``Q_jt`` at each agent's alternatives ``[T, B, N, A]`` (the
-    others at the taken actions; what Eq. 15 weighs the actions by), the actors'
-    log-probabilities and α."""
+    others at the taken actions; what Eq. 15 weighs the actions by) and the actors'
+    log-probabilities."""
     nets = mac.make_nets(config, env)
     critic = jax.tree.map(lambda x: x[0], params["critic"])
-    alpha = temperature(Temperature.of(config), params["log_alpha"], t_env)
     inputs = episode_inputs(ep)
     h0 = jnp.zeros((ep.reward.shape[1], env.num_agents, nets.encoder.hidden_dim))
     feats, _ = unroll(nets.encoder, critic["encoder"], inputs, h0)
@@ -155,18 +160,18 @@ def actor_critic(config: Config, env, params: dict, ep: Episode, t_env: Array) -
         ep.avail[:-1],
         alpha,
     )
-    return q_alt, categorical_log_probs(actor_out[:-1], ep.avail[:-1]), alpha
+    return q_alt, categorical_log_probs(actor_out[:-1], ep.avail[:-1])
 
 
-def fop_critics(config: Config, env, params: dict, ep: Episode, t_env: Array) -> tuple:
+def fop_critics(config: Config, env, params: dict, ep: Episode, alpha: Array) -> tuple:
     """FOP: the minimum over its critics of ``Q_i(o_i, ·)`` (what its actor loss weighs the
-    actions by), its actors' log-probabilities before the ε-mixing, and α."""
+    actions by) and its actors' log-probabilities before the ε-mixing."""
+    del alpha
     nets = fop.make_fop_nets(config, env)
     q = jnp.min(fop.critic_values(nets, params["critic"]["q"], ep.obs[:-1]), axis=0)
     h0 = jnp.zeros((ep.reward.shape[1], env.num_agents, config.hidden_dim))
     logits, _ = unroll(nets.actor, params["actor"], episode_inputs(ep)[:-1], h0)
-    alpha = temperature(Temperature.of(config), params["log_alpha"], t_env)
-    return q, categorical_log_probs(logits, ep.avail[:-1]), alpha
+    return q, categorical_log_probs(logits, ep.avail[:-1])
 
 
 PER_SEED = (
@@ -192,16 +197,22 @@ def report(run_dir: Path, episodes: int) -> dict:
     for s in range(config.seeds):
         ep = seed_batch(carry.buffer.data, s)
         params = jax.tree.map(lambda x, s=s: x[s], carry.learner.params)
-        q, log_p, alpha = VALUES[config.family](config, env, params, ep, carry.t_env[s])
+        soft = config.family != "value"
+        alpha = (
+            temperature(Temperature.of(config), params["log_alpha"], carry.t_env[s])
+            if soft
+            else None
+        )
+        q, log_p = VALUES[config.family](config, env, params, ep, alpha)
         avail = ep.avail[:-1]
         choice = (jnp.sum(avail, axis=-1) >= 2) & ep.mask[..., None]  # [T, K, N]
         mean = lambda x, c=choice: float(jnp.sum(jnp.where(c, x, 0.0)) / jnp.sum(c))  # noqa: E731
         figures = {"gap": mean(spread(q, avail))}
-        if log_p is not None:
+        if soft:
             alpha = float(alpha)
-            critic_log_p = jax.nn.log_softmax(jnp.where(avail, q / alpha, -jnp.inf), axis=-1)
-            best_q = jnp.argmax(jnp.where(avail, q, -jnp.inf), axis=-1)
-            mode = jnp.argmax(jnp.where(avail, log_p, -jnp.inf), axis=-1)
+            critic_log_p = categorical_log_probs(q / alpha, avail)
+            best_q = jnp.argmax(masked_logits(q, avail), axis=-1)
+            mode = jnp.argmax(log_p, axis=-1)  # already masked
             figures |= {
                 "alpha": alpha,
                 "gap_over_alpha": figures["gap"] / alpha,
