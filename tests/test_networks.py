@@ -5,7 +5,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ignt_jax.nn.networks import RecurrentAgent, agent_step, unroll
+from ignt_jax.nn.networks import (
+    RecurrentAgent,
+    agent_step,
+    categorical_entropy,
+    categorical_log_probs,
+    unroll,
+)
 
 T, B, N, IN, H, OUT = 7, 3, 2, 5, 8, 4
 
@@ -87,3 +93,17 @@ def test_unroll_under_jit_and_vmap_over_parameters(case):
         ref = jax.grad(lambda p: jnp.sum(weights * reference_unroll(module, p, inputs, h0)[0]))(p)
         for a, b in zip(jax.tree.leaves(grad), jax.tree.leaves(ref), strict=True):
             np.testing.assert_allclose(a[k], b, rtol=2e-4, atol=1e-5)
+
+
+def test_categorical_entropy_counts_the_available_actions_only():
+    logits = np.array([[0.3, -1.2, 2.0, 0.7], [5.0, 1.0, -3.0, 0.0]], np.float32)
+    avail = np.array([[True, False, True, True], [False, True, False, False]])
+    got = categorical_entropy(categorical_log_probs(jnp.asarray(logits), avail), avail)
+    # By hand: the softmax over the available logits alone, -sum p log p.
+    expected = []
+    for row, mask in zip(logits, avail):
+        z = np.exp(row[mask] - row[mask].max())
+        p = z / z.sum()
+        expected.append(-np.sum(p * np.log(p)))
+    np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-6)
+    assert float(got[1]) == 0.0  # one available action: a certain policy

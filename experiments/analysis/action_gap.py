@@ -40,11 +40,13 @@ from ignt_jax.config import Config
 from ignt_jax.io.checkpoint import latest_checkpoint, load_metadata, restore_checkpoint
 from ignt_jax.nn.networks import (
     RecurrentAgent,
+    categorical_entropy,
     categorical_log_probs,
     masked_logits,
     unroll,
 )
 from ignt_jax.training.loop import make_train, seed_keys, vmap_seeds
+from ignt_jax.training.train_state import restore_template
 
 Array = jax.Array
 REPLAY = "buffer/data/"  # the replay's leaves in a checkpoint
@@ -63,11 +65,7 @@ def load_recent(run_dir: Path, episodes: int):
     filled = load_metadata(path)["buffer_filled"]
     init, _, _ = make_train(config, env)
     shapes = jax.eval_shape(jax.jit(vmap_seeds(init)), seed_keys(config))
-    data = jax.tree.map(
-        lambda x: jax.ShapeDtypeStruct((x.shape[0], filled, *x.shape[2:]), x.dtype),
-        shapes.buffer.data,
-    )
-    template = shapes.replace(buffer=shapes.buffer.replace(data=data))
+    template = restore_template(shapes, filled)
 
     def restore(rest: bool, slots: np.ndarray | None):
         """One pass over the file: the carry but the replay (``rest``), and the replay's
@@ -124,10 +122,6 @@ def spread(values: Array, avail: Array) -> Array:
     top = jnp.max(jnp.where(avail, values, -jnp.inf), axis=-1)
     bottom = jnp.min(jnp.where(avail, values, jnp.inf), axis=-1)
     return top - bottom
-
-
-def masked_entropy(log_p: Array, avail: Array) -> Array:
-    return -jnp.sum(jnp.where(avail, jnp.exp(log_p) * log_p, 0.0), axis=-1)
 
 
 def value_based(config: Config, env, params: dict, ep: Episode, alpha: Array) -> tuple:
@@ -216,8 +210,8 @@ def report(run_dir: Path, episodes: int) -> dict:
             figures |= {
                 "alpha": alpha,
                 "gap_over_alpha": figures["gap"] / alpha,
-                "entropy": mean(masked_entropy(log_p, avail)),
-                "critic_softmax_entropy": mean(masked_entropy(critic_log_p, avail)),
+                "entropy": mean(categorical_entropy(log_p, avail)),
+                "critic_softmax_entropy": mean(categorical_entropy(critic_log_p, avail)),
                 "argmax_agreement": mean((best_q == mode).astype(jnp.float32)),
             }
         for key, value in figures.items():

@@ -59,6 +59,7 @@ from ignt_jax.nn.networks import (
     Utility,
     agent_inputs,
     agent_step,
+    categorical_entropy,
     categorical_log_probs,
     masked_logits,
     split_gaussian_head,
@@ -466,7 +467,7 @@ def discrete_actor_loss(
     key_sample, key_baseline = keys
     log_p = categorical_log_probs(actor_out, avail)  # [T, B, N, A]
     probs = jnp.exp(log_p)
-    entropy = -jnp.sum(jnp.where(avail, probs * log_p, 0.0), axis=-1)  # [T, B, N]
+    entropy = categorical_entropy(log_p, avail)  # [T, B, N]
     actions, u, _ = policy_sample(nets, key_sample, actor_out_sg, avail)
     if estimator == "exact":
         q_alt = alternatives_q(u)

@@ -148,6 +148,12 @@ def categorical_log_probs(logits: Array, avail: Array) -> Array:
     return jax.nn.log_softmax(masked_logits(logits, avail), axis=-1)
 
 
+def categorical_entropy(log_p: Array, avail: Array) -> Array:
+    """Entropy ``[...]`` of a categorical policy from its log-probabilities ``[..., A]`` (as
+    :func:`categorical_log_probs` gives them), summed over the available actions only."""
+    return -jnp.sum(jnp.where(avail, jnp.exp(log_p) * log_p, 0.0), axis=-1)
+
+
 def tanh_gaussian_sample(key: Array, mean: Array, log_std: Array) -> tuple[Array, Array]:
     """Reparameterised sample of a tanh-squashed Gaussian.
 

@@ -50,6 +50,16 @@ def save_train_state(
     return save_checkpoint(directory, chunk, compact, {**metadata, "buffer_filled": filled})
 
 
+def restore_template(target: TrainCarry, filled: int) -> TrainCarry:
+    """What a checkpoint with ``filled`` buffer slots restores into: ``target`` (a carry or its
+    ``jax.eval_shape``) with every buffer leaf an ``[S, filled, ...]`` shape to be read."""
+    slots = jax.tree.map(
+        lambda x: jax.ShapeDtypeStruct((x.shape[0], filled, *x.shape[2:]), x.dtype),
+        target.buffer.data,
+    )
+    return target.replace(buffer=target.buffer.replace(data=slots))
+
+
 def restore_train_state(path: str | os.PathLike[str], target: TrainCarry) -> TrainCarry:
     """The carry saved at ``path``, its buffer padded back to ``target``'s capacity with
     ``target``'s (empty) slots. ``target`` is a freshly initialised carry of the same config."""
@@ -61,11 +71,7 @@ def restore_train_state(path: str | os.PathLike[str], target: TrainCarry) -> Tra
         )
     # The buffer's saved slots are read in pieces of at most 64 MB and written into the
     # target's (donated) buffer in place: a resume holds the replay about once.
-    slots = jax.tree.map(
-        lambda x: jax.ShapeDtypeStruct((x.shape[0], filled, *x.shape[2:]), x.dtype),
-        target.buffer.data,
-    )
-    template = target.replace(buffer=target.buffer.replace(data=slots))
+    template = restore_template(target, filled)
     full = traverse_util.flatten_dict(serialization.to_state_dict(target.buffer.data), sep="/")
     prefix = "buffer/data/"
 
