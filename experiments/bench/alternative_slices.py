@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         for mb, size in sizes.items()
     }
-    times = time_in_turn(updates, batch, args.rounds)
+    times = time_in_turn(updates, args.rounds)
     base = float(np.median(times[default]))
     report = {
         mb: {

@@ -69,22 +69,21 @@ def slices_of_n_slots(steps, lead, n, a, width, slots):
 
 def update_call(
     preset_name: str, env_name: str, algo: str, overrides: dict, batch: Episode
-) -> tuple[Any, Any, tuple]:
-    """``(algorithm, learner, args)``: ``algo`` on ``env_name`` under ``preset_name`` with the
-    config ``overrides``, its fresh learner, and the arguments of one update on ``batch``
+) -> tuple[Any, tuple]:
+    """``(algorithm, args)``: ``algo`` on ``env_name`` under ``preset_name`` with the config
+    ``overrides``, and the arguments of one update of its fresh learner on ``batch``
     (``algorithm.update(*args)``)."""
     config = preset(preset_name, algo=algo, env=env_name, **overrides)
     algorithm = make_algorithm(config, envs.make(env_name))
     learner = algorithm.init(jax.random.PRNGKey(0))
-    return algorithm, learner, (learner, batch, jax.random.PRNGKey(1), jnp.int32(1000))
+    return algorithm, (learner, batch, jax.random.PRNGKey(1), jnp.int32(1000))
 
 
 def compiled_update(env_name: str, algo: str, estimator: str, batch: Episode, patches: dict):
-    """``(update, learner)``: ``algo``'s update under ``pymarl`` compiled for ``batch``, traced
-    with ``mac``'s functions named in ``patches`` replaced by their values."""
-    algorithm, learner, args = update_call(
-        "pymarl", env_name, algo, {"actor_estimator": estimator}, batch
-    )
+    """``(update, args)``: ``algo``'s update under ``pymarl`` compiled for ``batch``, traced
+    with ``mac``'s functions named in ``patches`` replaced by their values, and its arguments
+    (``update(*args)``)."""
+    algorithm, args = update_call("pymarl", env_name, algo, {"actor_estimator": estimator}, batch)
     originals = {name: getattr(mac, name) for name in patches}
     for name, fn in patches.items():
         setattr(mac, name, fn)
@@ -93,18 +92,18 @@ def compiled_update(env_name: str, algo: str, estimator: str, batch: Episode, pa
     finally:
         for name, fn in originals.items():
             setattr(mac, name, fn)
-    return update, learner
+    return update, args
 
 
-def time_in_turn(updates: dict, batch: Episode, rounds: int) -> dict[str, list[float]]:
-    """Seconds per update of each ``name: (update, learner)``, the updates run in turn for
+def time_in_turn(updates: dict, rounds: int) -> dict[str, list[float]]:
+    """Seconds per update of each ``name: (update, args)``, ``update(*args)`` run in turn for
     ``rounds`` rounds (so the drift of a shared machine hits them alike), after one untimed
     call each (an executable's first call also allocates its buffers)."""
     times: dict[str, list[float]] = {name: [] for name in updates}
     for r in range(-1, rounds):  # round -1: the untimed first calls
-        for name, (update, learner) in updates.items():
+        for name, (update, args) in updates.items():
             start = time.perf_counter()
-            jax.block_until_ready(update(learner, batch, jax.random.PRNGKey(r), jnp.int32(1000)))
+            jax.block_until_ready(update(*args))
             if r >= 0:
                 times[name].append(time.perf_counter() - start)
     return times
@@ -131,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     for algo in args.algos:
         for name, patches in VARIANTS.items():
             updates[f"{algo}:{name}"] = compile_for(algo, patches)
-    times = time_in_turn(updates, batch, args.rounds)
+    times = time_in_turn(updates, args.rounds)
     fop = float(np.median(times["fop"]))
     report = {
         name: {

@@ -91,11 +91,11 @@ def main(argv: list[str] | None = None) -> int:
     batch = synthetic_batch(envs.make(args.env), args.batch)
     counts, updates = {}, {}
     for name, (algo, overrides) in cost_variants(args.x, args.estimator, args.narrow).items():
-        algorithm, learner, call = update_call(args.preset, args.env, algo, overrides, batch)
+        algorithm, call = update_call(args.preset, args.env, algo, overrides, batch)
         counts[name] = count_ops(jax.make_jaxpr(algorithm.update)(*call).jaxpr)
         if args.rounds:
-            updates[name] = (jax.jit(algorithm.update).lower(*call).compile(), learner)
-    times = time_in_turn(updates, batch, args.rounds) if args.rounds else {}
+            updates[name] = (jax.jit(algorithm.update).lower(*call).compile(), call)
+    times = time_in_turn(updates, args.rounds) if args.rounds else {}
     base = counts[args.x]
     report = {}
     for name, c in counts.items():
