@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from ignt_jax.io.plotting import plot_runs
+from ignt_jax.io.plotting import LEGEND_PLACES, plot_runs
 
 AUTO = "auto"
 RANDOM_EPISODES = 256
@@ -94,6 +94,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("minmax", "std"),
         help="the band around the mean (default: minmax)",
     )
+    parser.add_argument(
+        "--legend",
+        default="best",
+        choices=LEGEND_PLACES,
+        help="the legend inside the axes at its least crowded spot, or outside them on the "
+        "right, where it covers no curve (default: best)",
+    )
     return parser
 
 
@@ -103,7 +110,9 @@ def main(argv: list[str] | None = None) -> int:
         random = args.random
         if random == AUTO:
             random = random_level(args.run_dirs, args.metric)
-        out = plot_runs(args.run_dirs, args.out, args.metric, random, args.title, args.spread)
+        out = plot_runs(
+            args.run_dirs, args.out, args.metric, random, args.title, args.spread, args.legend
+        )
     except (FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -11,6 +11,7 @@ from ignt_jax.io.plotting import (
     align_seeds,
     draw_panel,
     plot_learning_curve,
+    plot_runs,
     run_groups,
     seed_curves,
 )
@@ -147,3 +148,37 @@ def test_cli_draws_qtrans_gap_skipping_the_untrained_row(tmp_path):
     assert Image.open(out).size[0] > 0
     steps, _ = seed_curves(read_csv_rows(run / "metrics.csv"), "qtran_gap")["0"]
     assert list(steps) == [1000, 2000, 3000]
+
+
+@pytest.mark.parametrize("legend", ["best", "outside"])
+def test_legend_outside_sits_right_of_the_axes_and_best_inside(tmp_path, legend):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    groups = run_groups(
+        [smac_like_run(tmp_path / "a"), smac_like_run(tmp_path / "b")], "eval_return"
+    )
+    draw_panel(ax, groups, "eval_return", legend=legend)
+    renderer = fig.canvas.get_renderer()
+    box = ax.get_legend().get_window_extent(renderer)
+    axes = ax.get_window_extent(renderer)
+    if legend == "outside":
+        assert box.x0 >= axes.x1
+    else:
+        assert axes.x0 <= box.x0 and box.x1 <= axes.x1
+
+
+def test_cli_takes_the_legend_place_and_the_library_rejects_an_unknown_one(tmp_path, capsys):
+    run = smac_like_run(tmp_path / "a")
+    inside, outside = tmp_path / "inside.png", tmp_path / "outside.png"
+    assert main([str(run), "--out", str(inside)]) == 0
+    assert main([str(run), "--out", str(outside), "--legend", "outside"]) == 0
+    assert Image.open(outside).size[0] > Image.open(inside).size[0]
+    with pytest.raises(ValueError, match="legend must be one of"):
+        plot_runs([run], tmp_path / "x.png", legend="top")
+    with pytest.raises(SystemExit):
+        main([str(run), "--out", str(outside), "--legend", "top"])
+    assert "invalid choice: 'top'" in capsys.readouterr().err

@@ -18,7 +18,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -26,6 +26,11 @@ from ignt_jax.io.metrics import CSV_NAME, read_csv_rows
 
 Spread = Literal["minmax", "std"]
 _SPREAD_LABEL = {"minmax": "min–max over seeds", "std": "±1 std over seeds"}
+# Where each panel's legend goes: matplotlib's least-crowded spot inside the axes, or to the
+# right of them, where it can never cover a curve (runs of different lengths leave "best" no
+# empty corner).
+Legend = Literal["best", "outside"]
+LEGEND_PLACES = get_args(Legend)
 
 # Axis labels for the metrics the training loop logs; other columns are labelled by name.
 AXIS_LABELS = {
@@ -121,22 +126,38 @@ def draw_curves(ax, curves: SeedCurves, label: str, color, spread: Spread) -> No
             ax.plot(curves.grid, row, color=color, lw=0.6, alpha=0.45)
 
 
-def new_figure(panels: int):
+def new_figure(panels: int, legend_outside: bool = False):
+    """A figure of ``panels`` side by side; each panel is wider by a legend's width when its
+    legend goes outside the axes, so the axes keep their size."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(6.4 * panels, 4.2), dpi=120, layout="constrained")
+    width = 6.4 + 2.6 * legend_outside
+    fig = Figure(figsize=(width * panels, 4.2), dpi=120, layout="constrained")
     FigureCanvasAgg(fig)
     return fig, [fig.add_subplot(1, panels, k + 1) for k in range(panels)]
 
 
-def finish_axes(ax, x: str, y: str, random: float | None, spread: Spread, max_seeds: int):
+def finish_axes(
+    ax,
+    x: str,
+    y: str,
+    random: float | None,
+    spread: Spread,
+    max_seeds: int,
+    legend: Legend = "best",
+):
     if random is not None:
         ax.axhline(random, color="0.4", ls="--", lw=1.0, label=f"random policy ({random:.3g})")
     if y.endswith("win_rate"):
         ax.set_ylim(-0.03, 1.03)
     legend_title = f"shaded: {_SPREAD_LABEL[spread]}" if max_seeds > 1 else None
-    ax.legend(title=legend_title, fontsize="small", title_fontsize="small")
+    place = (
+        {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0}
+        if legend == "outside"
+        else {"loc": "best"}
+    )
+    ax.legend(title=legend_title, fontsize="small", title_fontsize="small", **place)
     ax.set_xlabel(axis_label(x))
     ax.set_ylabel(axis_label(y))
     ax.grid(True, alpha=0.3)
@@ -154,6 +175,7 @@ def draw_panel(
     x: str = "env_steps",
     spread: Spread = "minmax",
     random: float | None = None,
+    legend: Legend = "best",
 ) -> None:
     """One metric on ``ax``: each group of rows in its own colour (``C0``, ``C1``, ...)."""
     max_seeds = 0
@@ -166,7 +188,7 @@ def draw_panel(
         max_seeds = max(max_seeds, len(aligned.seeds))
     if not max_seeds:
         raise ValueError(f"no rows have both {x!r} and {y!r}")
-    finish_axes(ax, x, y, random, spread, max_seeds)
+    finish_axes(ax, x, y, random, spread, max_seeds, legend)
 
 
 def plot_groups(
@@ -177,14 +199,18 @@ def plot_groups(
     title: str | None = None,
     spread: Spread = "minmax",
     random: float | None = None,
+    legend: Legend = "best",
 ) -> Path:
     """One panel per metric in ``metrics``, one colour per group of rows (legend = the group's
-    name); ``random`` draws a reference line on the first panel. Writes ``out_png``."""
+    name, placed by ``legend``); ``random`` draws a reference line on the first panel. Writes
+    ``out_png``."""
     if spread not in _SPREAD_LABEL:
         raise ValueError(f"spread must be one of {sorted(_SPREAD_LABEL)}, got {spread!r}")
-    fig, axes = new_figure(len(metrics))
+    if legend not in LEGEND_PLACES:
+        raise ValueError(f"legend must be one of {list(LEGEND_PLACES)}, got {legend!r}")
+    fig, axes = new_figure(len(metrics), legend_outside=legend == "outside")
     for panel, (ax, y) in enumerate(zip(axes, metrics)):
-        draw_panel(ax, groups, y, x, spread, random if panel == 0 else None)
+        draw_panel(ax, groups, y, x, spread, random if panel == 0 else None, legend)
     if title:
         fig.suptitle(title)
     out = Path(out_png)
@@ -275,11 +301,14 @@ def plot_runs(
     random: float | None = None,
     title: str | None = None,
     spread: Spread = "minmax",
+    legend: Legend = "best",
 ) -> Path:
     """Several runs in one figure, one colour per run, legend = algorithm (the paper's
-    Figs. 2-3); ``title`` defaults to the runs' env names."""
+    Figs. 2-3), placed by ``legend``; ``title`` defaults to the runs' env names."""
     groups = run_groups(run_dirs, metric)
     if title is None:
         env_names = sorted({e for e in map(run_env, map(Path, run_dirs)) if e})
         title = ", ".join(env_names) or None
-    return plot_groups(groups, out_png, [metric], title=title, spread=spread, random=random)
+    return plot_groups(
+        groups, out_png, [metric], title=title, spread=spread, random=random, legend=legend
+    )
