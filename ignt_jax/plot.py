@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from ignt_jax.io.plotting import LEGEND_PLACES, plot_runs
+from ignt_jax.io.plotting import LEGEND_PLACES, SPREADS, plot_runs
 
 AUTO = "auto"
 RANDOM_EPISODES = 256
@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--spread",
         default="minmax",
-        choices=("minmax", "std"),
+        choices=SPREADS,
         help="the band around the mean (default: minmax)",
     )
     parser.add_argument(

@@ -25,6 +25,7 @@ import numpy as np
 from ignt_jax.io.metrics import CSV_NAME, read_csv_rows
 
 Spread = Literal["minmax", "std"]
+SPREADS = get_args(Spread)
 _SPREAD_LABEL = {"minmax": "min–max over seeds", "std": "±1 std over seeds"}
 # Where each panel's legend goes: matplotlib's least-crowded spot inside the axes, or to the
 # right of them, where it can never cover a curve (runs of different lengths leave "best" no
@@ -204,8 +205,8 @@ def plot_groups(
     """One panel per metric in ``metrics``, one colour per group of rows (legend = the group's
     name, placed by ``legend``); ``random`` draws a reference line on the first panel. Writes
     ``out_png``."""
-    if spread not in _SPREAD_LABEL:
-        raise ValueError(f"spread must be one of {sorted(_SPREAD_LABEL)}, got {spread!r}")
+    if spread not in SPREADS:
+        raise ValueError(f"spread must be one of {list(SPREADS)}, got {spread!r}")
     if legend not in LEGEND_PLACES:
         raise ValueError(f"legend must be one of {list(LEGEND_PLACES)}, got {legend!r}")
     fig, axes = new_figure(len(metrics), legend_outside=legend == "outside")
@@ -216,7 +217,6 @@ def plot_groups(
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
     # Drawn to a temp file and renamed into place: a kill mid-write leaves the old figure.
-    out = Path(out)
     tmp = out.with_name(f".{out.name}.tmp")
     fig.savefig(tmp, format=out.suffix.lstrip(".") or "png")
     os.replace(tmp, out)
