@@ -1,9 +1,10 @@
 """Draw several runs' learning curves in one figure (the paper's Figs. 2-3).
 
-    python -m ignt_jax.plot RUN_DIR... --out FIG.png [--metric eval_return|eval_win_rate]
+    python -m ignt_jax.plot RUN... --out FIG.png [--metric eval_return|eval_win_rate]
                             [--random R|auto] [--title T] [--spread minmax|std]
 
-One colour per run, legend = the run's algorithm; each run's seeds are aligned on env steps
+RUN is a run directory or its ``metrics.csv`` (as the repository keeps runs' results). One
+colour per run, legend = the run's algorithm; each run's seeds are aligned on env steps
 (interpolated), drawn as their mean, a band and thin lines (:mod:`ignt_jax.io.plotting`).
 """
 
@@ -41,7 +42,10 @@ def random_level(run_dirs, metric: str, episodes: int = RANDOM_EPISODES, seed: i
     for d in map(Path, run_dirs):
         config = d / "config.json"
         if not config.is_file():
-            raise FileNotFoundError(f"--random auto: no config.json in {d}")
+            raise FileNotFoundError(
+                f"--random auto: no config.json in {d} (it needs run directories; "
+                "for metrics.csv files give the level as a number)"
+            )
         saved = json.loads(config.read_text())
         found.add((saved["env"], json.dumps(saved.get("env_params", {}), sort_keys=True)))
     if len(found) != 1:
@@ -72,7 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m ignt_jax.plot",
         description="Learning curves of several runs in one figure, one colour per run.",
     )
-    parser.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run directories")
+    parser.add_argument(
+        "run_dirs", nargs="+", metavar="RUN", help="run directories or their metrics.csv files"
+    )
     parser.add_argument("--out", required=True, help="the PNG to write")
     parser.add_argument(
         "--metric",

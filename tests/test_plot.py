@@ -121,6 +121,24 @@ def test_runs_of_one_algorithm_are_told_apart_and_random_is_in_the_legend(tmp_pa
     assert len(colors) == 3  # one colour per run
 
 
+def test_metrics_csv_files_plot_as_their_runs_and_are_told_apart_by_file_name(tmp_path, capsys):
+    a = smac_like_run(tmp_path / "a")
+    b = smac_like_run(tmp_path / "b")
+    kept = tmp_path / "results"  # the repository keeps a run's metrics.csv under its own name
+    kept.mkdir()
+    (kept / "qmix.csv").write_bytes((a / "metrics.csv").read_bytes())
+    (kept / "qmix_buffer1500.csv").write_bytes((b / "metrics.csv").read_bytes())
+    csvs = [kept / "qmix.csv", kept / "qmix_buffer1500.csv"]
+    groups = run_groups(csvs, "eval_return")
+    assert list(groups) == ["qmix (qmix)", "qmix (qmix_buffer1500)"]
+    assert groups["qmix (qmix)"] == run_groups([a], "eval_return")["qmix"]
+    out = tmp_path / "f.png"
+    assert main([*map(str, csvs), "--out", str(out), "--random", "6.51"]) == 0
+    assert Image.open(out).size[0] > 0
+    assert main([*map(str, csvs), "--out", str(out), "--random", "auto"]) == 2
+    assert "give the level as a number" in capsys.readouterr().err
+
+
 def test_random_auto_measures_the_runs_env(tmp_path):
     from ignt_jax.plot import random_level
 

@@ -275,8 +275,9 @@ def run_env(run_dir: Path) -> str | None:
 def run_groups(
     run_dirs: Sequence[str | os.PathLike[str]], metric: str
 ) -> dict[str, list[dict[str, str]]]:
-    """``{legend name: rows}`` of each run's ``metrics.csv``: the run's algorithm, with the
-    directory's name added where two runs share one."""
+    """``{legend name: rows}`` of each run's ``metrics.csv`` (a run directory, or the CSV
+    itself, as a run's results are kept in the repository): the run's algorithm, with the
+    directory's or the CSV's name (without ``.csv``) added where two runs share one."""
     rows_of = {}
     for d in map(Path, run_dirs):
         csv_path = d / CSV_NAME if d.is_dir() else d
@@ -289,7 +290,9 @@ def run_groups(
     labels = {d: run_label(d, rows) for d, rows in rows_of.items()}
     counts = list(labels.values())
     return {
-        (label if counts.count(label) == 1 else f"{label} ({d.name})"): rows_of[d]
+        (
+            label if counts.count(label) == 1 else f"{label} ({d.stem if d.is_file() else d.name})"
+        ): rows_of[d]
         for d, label in labels.items()
     }
 
