@@ -43,6 +43,28 @@ def test_hours_per_1e6_steps_count_every_seed():
     assert ignt_speed.hours_per_1e6(1000.0, 1) == round(1000 / 3600, 2)
 
 
+def test_the_hours_table_times_only_the_settings_asked_for(monkeypatch):
+    specs = []
+
+    def fake_worker(spec, timeout):  # a 1-seed chunk of 2 s that took 100 env steps
+        specs.append(spec)
+        timed = {"chunk_s": [2.0], "rates": [50.0], "mean_episode_length": 25.0}
+        return {name: timed for name in spec["variants"]}
+
+    monkeypatch.setattr(ignt_speed, "run_worker", fake_worker)
+    argv = ["--hours-table", "--maps", "smac:8m", "--algos", "qmix", "--seeds", "1"]
+    argv += ["--chunk-iterations", "1"]
+    args = ignt_speed.build_parser().parse_args([*argv, "--settings", "pymarl-parallel"])
+    table = ignt_speed.hours_report(args)["hours_per_1e6_env_steps"]
+    assert [list(spec["variants"]) for spec in specs] == [["pymarl-parallel"]]
+    assert table["smac:8m"]["qmix x1"] == {
+        "pymarl-parallel": ignt_speed.hours_per_1e6(50.0, 1),
+        "mean_episode_length": 25.0,
+    }
+    both = ignt_speed.build_parser().parse_args(argv)
+    assert both.settings == list(ignt_speed.HOURS_SETTINGS)
+
+
 def test_the_chunk_time_ratio_compares_the_same_work_whatever_the_episode_lengths():
     # Round by round: X's chunks take 1 s and collect 30 steps; the variant's take 2 s, then
     # 4 s, then 2 s, and collect 20 steps (shorter episodes, the same episodes and updates).

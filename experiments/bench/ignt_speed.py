@@ -221,7 +221,7 @@ def hours_report(args: argparse.Namespace) -> dict[str, Any]:
                     over["actor_estimator"] = args.estimator
                 variants = {
                     s: fields_for(s, algo, env, args.chunk_iterations, **over)
-                    for s in HOURS_SETTINGS
+                    for s in args.settings
                 }
                 spec = {"variants": variants, "rounds": args.rounds, "warmup": args.warmup}
                 _log(f"{env} {algo} seeds={seeds}")
@@ -231,9 +231,10 @@ def hours_report(args: argparse.Namespace) -> dict[str, Any]:
                 if "error" in result:
                     table[env][key] = {"error": result["error"][-300:]}
                     continue
+                first = result[args.settings[0]]
                 table[env][key] = {
-                    s: hours_per_1e6(median_rate(result[s]), seeds) for s in HOURS_SETTINGS
-                } | {"mean_episode_length": round(result["pymarl"]["mean_episode_length"], 1)}
+                    s: hours_per_1e6(median_rate(result[s]), seeds) for s in args.settings
+                } | {"mean_episode_length": round(first["mean_episode_length"], 1)}
                 _log(json.dumps(table[env][key]))
                 if args.out:  # partial results survive an interrupted table
                     _write(args.out, {"hours_per_1e6_env_steps": table})
@@ -257,6 +258,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--maps", nargs="+", default=list(HOURS_MAPS))
     p.add_argument("--algos", nargs="+", default=list(HOURS_ALGOS))
     p.add_argument("--seeds", nargs="+", type=int, default=[1, 4])
+    p.add_argument(
+        "--settings",
+        nargs="+",
+        default=list(HOURS_SETTINGS),
+        choices=HOURS_SETTINGS,
+        help="hours table: the presets timed in one child (default: both; one alone where "
+        "both in one child would pass --timeout)",
+    )
     p.add_argument(
         "--estimator", default=None, help="hours table: X_ignt's actor_estimator (Config's)"
     )
