@@ -272,6 +272,11 @@ def run_env(run_dir: Path) -> str | None:
     return json.loads(config.read_text()).get("env") if config.is_file() else None
 
 
+def run_name(run: Path) -> str:
+    """A run's own name: its directory's, or its metrics CSV's without ``.csv``."""
+    return run.stem if run.is_file() else run.name
+
+
 def run_groups(
     run_dirs: Sequence[str | os.PathLike[str]], metric: str
 ) -> dict[str, list[dict[str, str]]]:
@@ -290,9 +295,7 @@ def run_groups(
     labels = {d: run_label(d, rows) for d, rows in rows_of.items()}
     counts = list(labels.values())
     return {
-        (
-            label if counts.count(label) == 1 else f"{label} ({d.stem if d.is_file() else d.name})"
-        ): rows_of[d]
+        (label if counts.count(label) == 1 else f"{label} ({run_name(d)})"): rows_of[d]
         for d, label in labels.items()
     }
 
