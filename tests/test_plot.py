@@ -139,6 +139,16 @@ def test_metrics_csv_files_plot_as_their_runs_and_are_told_apart_by_file_name(tm
     assert "give the level as a number" in capsys.readouterr().err
 
 
+def test_a_csv_without_an_algo_column_is_labelled_by_its_file_name(tmp_path):
+    w = MetricsWriter(tmp_path / "run")
+    for chunk in range(3):
+        w.write({"seed": 0, "chunk": chunk, "env_steps": 100 * chunk, "eval_return": chunk})
+    kept = tmp_path / "lr_sweep_3e-4.csv"
+    kept.write_bytes((tmp_path / "run" / "metrics.csv").read_bytes())
+    assert list(run_groups([kept], "eval_return")) == ["lr_sweep_3e-4"]
+    assert list(run_groups([tmp_path / "run"], "eval_return")) == ["run"]
+
+
 def test_random_auto_measures_the_runs_env(tmp_path):
     from ignt_jax.plot import random_level
 

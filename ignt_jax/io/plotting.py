@@ -257,14 +257,14 @@ def plot_learning_curve(
 
 def run_label(run_dir: Path, rows: Sequence[Mapping[str, Any]]) -> str:
     """A run's legend entry: its algorithm (``algo`` column or ``config.json``), else the
-    directory's name."""
+    run's own name (``run_name``)."""
     algos = sorted({r["algo"] for r in rows if r.get("algo")})
     if algos:
         return "/".join(algos)
     config = run_dir / "config.json"
     if config.is_file():
-        return json.loads(config.read_text()).get("algo", run_dir.name)
-    return run_dir.name
+        return json.loads(config.read_text()).get("algo", run_name(run_dir))
+    return run_name(run_dir)
 
 
 def run_env(run_dir: Path) -> str | None:
