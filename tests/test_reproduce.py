@@ -176,16 +176,20 @@ def test_an_unknown_task_is_refused():
         driver.plan_runs(driver.load_experiment("mpe"), tasks=["cooperative_nav"])
 
 
-def test_buffer_size_overrides_the_presets_replay_capacity_alone():
+@pytest.mark.parametrize(
+    "flag, field, value, default",
+    [("--buffer-size", "buffer_size", 2500, 5000), ("--length-buckets", "length_buckets", 4, 1)],
+)
+def test_a_machine_flag_overrides_its_preset_field_alone(flag, field, value, default):
     exp = driver.load_experiment("smac")
     args = driver.build_parser(exp, "test").parse_args(
-        ["--tasks", "1c3s5z", "--algos", "qmix", "--buffer-size", "2500"]
+        ["--tasks", "1c3s5z", "--algos", "qmix", flag, str(value)]
     )
     (spec,) = driver.selected_runs(exp, args)
     assert spec.config == preset(
-        "pymarl", algo="qmix", env="smac:1c3s5z", seeds=4, total_steps=2_050_000, buffer_size=2500
+        "pymarl", algo="qmix", env="smac:1c3s5z", seeds=4, total_steps=2_050_000, **{field: value}
     )
-    assert preset("pymarl", algo="qmix", env="smac:1c3s5z").buffer_size == 5000
+    assert getattr(preset("pymarl", algo="qmix", env="smac:1c3s5z"), field) == default
 
 
 def test_curve_statistics_are_each_seeds_final_and_mean_level():

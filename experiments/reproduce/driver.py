@@ -392,6 +392,13 @@ def build_parser(exp: Experiment, description: str) -> argparse.ArgumentParser:
         help="replay capacity in episodes (default: the preset's); for a machine whose memory "
         "cannot hold the preset's buffer for every seed, and every report of such runs says so",
     )
+    p.add_argument(
+        "--length-buckets",
+        type=int,
+        help="each update on the batch cut to the shortest of this many lengths that holds its "
+        "longest episode, as PyMARL cuts a batch (config field length_buckets; the same losses, "
+        "other random draws, one compiled update per length; default: 1, the whole limit)",
+    )
     p.add_argument("--out", default=f"runs/reproduce/{exp.name}", help="run directories")
     p.add_argument(
         "--results",
@@ -454,6 +461,7 @@ def selected_runs(exp: Experiment, args: argparse.Namespace) -> list[RunSpec]:
         preset_name=args.preset,
         seeds=args.seeds,
         buffer_size=args.buffer_size,
+        length_buckets=args.length_buckets,
         total_steps=None if args.total_steps is None else int(args.total_steps),
     )
 
