@@ -265,12 +265,17 @@ class _Session:
         except ImportError as err:
             raise UsageError(str(err)) from None
 
+    def preset_name(self) -> str:
+        if self.preset is not None:
+            return self.preset
+        return "not recorded" if self.resume else "none"  # a run saved before presets were
+
     def header(self, seeds: list[int]) -> None:
         c = self.config
         span = f"{seeds[0]}" if len(seeds) == 1 else f"{seeds[0]}-{seeds[-1]}"
         self.say(
             f"{'resuming' if self.resume else 'training'} {c.algo} on {c.env}"
-            f"{f' {c.env_params}' if c.env_params else ''} (preset: {self.preset or 'none'}), "
+            f"{f' {c.env_params}' if c.env_params else ''} (preset: {self.preset_name()}), "
             f"seeds {span}, {c.total_steps:,} env steps per seed"
         )
         self.say(f"run directory: {self.out.resolve()}")
@@ -340,9 +345,8 @@ class _Session:
                 save_policy(out, env_steps, config, final.learner.params)
             interrupted = self.stop_after is not None and done.chunk >= self.stop_after
             if done.chunk % config.checkpoint_every == 0 or done.last or interrupted:
-                save_train_state(
-                    out / "checkpoints", done.chunk, final, {"config": config.to_dict()}
-                )
+                metadata = {"config": config.to_dict(), "preset": self.preset}
+                save_train_state(out / "checkpoints", done.chunk, final, metadata)
             if not self.quiet:
                 progress(done.chunk, config.total_steps, done.metrics, clock, has_win)
             if interrupted and not done.last:
@@ -737,6 +741,18 @@ def load_json_object(path: Path, what: str) -> dict[str, Any]:
     return value
 
 
+def saved_preset(run_dir: Path) -> str | None:
+    """The preset (or ``--config FILE``) the run in ``run_dir`` started from, as its newest
+    readable checkpoint records it; None where none does."""
+    for _, path in reversed(list_checkpoints(run_dir / "checkpoints")):
+        try:
+            name = load_metadata(path).get("preset")
+        except CheckpointError:
+            continue
+        return name if isinstance(name, str) else None
+    return None
+
+
 def saved_config(run_dir: Path) -> dict[str, Any]:
     """The config of the run in ``run_dir``: its ``config.json``, or (missing or damaged) the
     newest checkpoint's sidecar."""
@@ -797,6 +813,7 @@ def config_and_preset(args: argparse.Namespace) -> tuple[Config, str | None]:
                 f"drop {', '.join('--' + f for f in extra)}"
             )
         base = saved_config(Path(args.resume))
+        preset = saved_preset(Path(args.resume))
         saved = Config.from_dict(base).to_dict()
         changed = sorted(k for k, v in flags.items() if k not in BUDGET_FIELDS and v != saved[k])
         if changed:

@@ -78,6 +78,17 @@ def test_resume_reaches_the_same_final_metrics(tmp_path):
         assert ra == rb
 
 
+def test_a_resumed_run_names_the_preset_it_started_from(tmp_path, capsys):
+    from ignt_jax.cli import main
+
+    out = tmp_path / "r"
+    run(Config(algo="vdn", seeds=2, **TINY), out, quiet=True, stop_after=1, preset="pymarl")
+    capsys.readouterr()
+    assert main(["--resume", str(out)]) == 0
+    said = capsys.readouterr().out.splitlines()
+    assert said[0].startswith("resuming vdn on mpe:simple_spread {'N': 2} (preset: pymarl), ")
+
+
 def test_resume_accepts_a_run_saved_before_a_config_field_existed(tmp_path):
     config = Config(algo="vdn", **TINY)
     out = tmp_path / "r"
