@@ -144,6 +144,8 @@ def run(
             raise UsageError(f"--render: {err}") from None
     if resume and not out.is_dir():
         raise UsageError(f"--resume {out}: no such run directory")
+    if resume and preset is None:  # kept in the checkpoints the resumed run writes
+        preset = saved_preset(out)
     init, step, plan = make_train(config, env)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -813,7 +815,6 @@ def config_and_preset(args: argparse.Namespace) -> tuple[Config, str | None]:
                 f"drop {', '.join('--' + f for f in extra)}"
             )
         base = saved_config(Path(args.resume))
-        preset = saved_preset(Path(args.resume))
         saved = Config.from_dict(base).to_dict()
         changed = sorted(k for k, v in flags.items() if k not in BUDGET_FIELDS and v != saved[k])
         if changed:

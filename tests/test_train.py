@@ -80,6 +80,7 @@ def test_resume_reaches_the_same_final_metrics(tmp_path):
 
 def test_a_resumed_run_names_the_preset_it_started_from(tmp_path, capsys):
     from ignt_jax.cli import main
+    from ignt_jax.io.checkpoint import list_checkpoints, load_metadata
 
     out = tmp_path / "r"
     run(Config(algo="vdn", seeds=2, **TINY), out, quiet=True, stop_after=1, preset="pymarl")
@@ -87,6 +88,9 @@ def test_a_resumed_run_names_the_preset_it_started_from(tmp_path, capsys):
     assert main(["--resume", str(out)]) == 0
     said = capsys.readouterr().out.splitlines()
     assert said[0].startswith("resuming vdn on mpe:simple_spread {'N': 2} (preset: pymarl), ")
+    # The resumed run's own checkpoint keeps the record for the next resume.
+    step, newest = list_checkpoints(out / "checkpoints")[-1]
+    assert step == 2 and load_metadata(newest)["preset"] == "pymarl"
 
 
 def test_resume_accepts_a_run_saved_before_a_config_field_existed(tmp_path):
