@@ -270,7 +270,7 @@ class _Session:
     def preset_name(self) -> str:
         if self.preset is not None:
             return self.preset
-        return "not recorded" if self.resume else "none"  # a run saved before presets were
+        return "not recorded" if self.resume else "none"  # saved before checkpoints kept it
 
     def header(self, seeds: list[int]) -> None:
         c = self.config
@@ -743,16 +743,23 @@ def load_json_object(path: Path, what: str) -> dict[str, Any]:
     return value
 
 
-def saved_preset(run_dir: Path) -> str | None:
-    """The preset (or ``--config FILE``) the run in ``run_dir`` started from, as its newest
-    readable checkpoint records it; None where none does."""
+def newest_saved(run_dir: Path, key: str, kind: type) -> Any:
+    """``key`` of the newest readable checkpoint's metadata in ``run_dir`` that holds it as a
+    ``kind``; None where none does."""
     for _, path in reversed(list_checkpoints(run_dir / "checkpoints")):
         try:
-            name = load_metadata(path).get("preset")
+            value = load_metadata(path).get(key)
         except CheckpointError:
             continue
-        return name if isinstance(name, str) else None
+        if isinstance(value, kind):
+            return value
     return None
+
+
+def saved_preset(run_dir: Path) -> str | None:
+    """The preset (or ``--config FILE``) the run in ``run_dir`` started from, as its
+    checkpoints record it; None where none does."""
+    return newest_saved(run_dir, "preset", str)
 
 
 def saved_config(run_dir: Path) -> dict[str, Any]:
@@ -763,13 +770,9 @@ def saved_config(run_dir: Path) -> dict[str, Any]:
     try:
         return load_json_object(run_dir / "config.json", "--resume")
     except UsageError as err:
-        for _, path in reversed(list_checkpoints(run_dir / "checkpoints")):
-            try:
-                saved = load_metadata(path).get("config")
-            except CheckpointError:
-                continue
-            if isinstance(saved, dict):
-                return saved
+        saved = newest_saved(run_dir, "config", dict)
+        if saved is not None:
+            return saved
         raise UsageError(f"{err} and no checkpoint holds the config") from None
 
 
