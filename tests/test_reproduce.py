@@ -178,18 +178,28 @@ def test_an_unknown_task_is_refused():
 
 @pytest.mark.parametrize(
     "flag, field, value, default",
-    [("--buffer-size", "buffer_size", 2500, 5000), ("--length-buckets", "length_buckets", 4, 1)],
+    [
+        ("--buffer-size", "buffer_size", 2500, 5000),
+        ("--length-buckets", "length_buckets", 4, 1),
+        ("--transform-trunk", "transform_trunk", "shared", "separate"),
+        ("--transform-hidden", "transform_hidden", 64, 0),
+    ],
 )
-def test_a_machine_flag_overrides_its_preset_field_alone(flag, field, value, default):
+def test_a_flag_overrides_its_preset_field_alone(flag, field, value, default):
     exp = driver.load_experiment("smac")
     args = driver.build_parser(exp, "test").parse_args(
-        ["--tasks", "1c3s5z", "--algos", "qmix", flag, str(value)]
+        ["--tasks", "1c3s5z", "--algos", "qmix_ignt", flag, str(value)]
     )
     (spec,) = driver.selected_runs(exp, args)
     assert spec.config == preset(
-        "pymarl", algo="qmix", env="smac:1c3s5z", seeds=4, total_steps=2_050_000, **{field: value}
+        "pymarl",
+        algo="qmix_ignt",
+        env="smac:1c3s5z",
+        seeds=4,
+        total_steps=2_050_000,
+        **{field: value},
     )
-    assert getattr(preset("pymarl", algo="qmix", env="smac:1c3s5z"), field) == default
+    assert getattr(preset("pymarl", algo="qmix_ignt", env="smac:1c3s5z"), field) == default
 
 
 def test_curve_statistics_are_each_seeds_final_and_mean_level():

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ignt_jax.config import ACTOR_ESTIMATORS, PRESETS, default_preset, preset
+from ignt_jax.config import ACTOR_ESTIMATORS, CHOICES, PRESETS, default_preset, preset
 from ignt_jax.train import run
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -399,6 +399,18 @@ def build_parser(exp: Experiment, description: str) -> argparse.ArgumentParser:
         "longest episode, as PyMARL cuts a batch (config field length_buckets; the same losses, "
         "other random draws, one compiled update per length; default: 1, the whole limit)",
     )
+    p.add_argument(
+        "--transform-trunk",
+        choices=CHOICES["transform_trunk"],
+        help="the +IGNT forms' g_i and h_i as two MLPs or one shared trunk (config field "
+        "transform_trunk; default: the preset's, separate); runs without a transform ignore it",
+    )
+    p.add_argument(
+        "--transform-hidden",
+        type=int,
+        help="the width of g_i and h_i (config field transform_hidden; default: the preset's, "
+        "the rule's power of two wider than their input); runs without a transform ignore it",
+    )
     p.add_argument("--out", default=f"runs/reproduce/{exp.name}", help="run directories")
     p.add_argument(
         "--results",
@@ -462,6 +474,8 @@ def selected_runs(exp: Experiment, args: argparse.Namespace) -> list[RunSpec]:
         seeds=args.seeds,
         buffer_size=args.buffer_size,
         length_buckets=args.length_buckets,
+        transform_trunk=args.transform_trunk,
+        transform_hidden=args.transform_hidden,
         total_steps=None if args.total_steps is None else int(args.total_steps),
     )
 
