@@ -108,3 +108,18 @@ def test_soft_value_slices_are_sized_by_their_own_slot(monkeypatch):
     assert mac.slice_steps(120, lead, n, a, width, slots=1) == 30
     assert mac.slice_steps(20, lead, n, a, width, slots=1) == 20  # never more than the episode
     assert mac.slice_steps(120, lead, n, a, 2**20, slots=n) == 1  # never fewer than one
+
+
+@pytest.mark.parametrize("algo, width", [("fop_ignt", 32), ("fop_mac", 8)])
+def test_slices_are_sized_by_the_widest_layer_the_alternatives_pass(monkeypatch, algo, width):
+    """The transform's ``hidden`` sizes the slices only where there is a transform: X_mac's
+    identity has no layers, so its slices are sized by the utility (8 wide here), not by
+    ``transform_hidden``."""
+    seen = []
+    real = mac.slice_steps
+    monkeypatch.setattr(mac, "slice_steps", lambda *a: seen.append(a[4]) or real(*a))
+    config = Config(algo=algo, env="inline", **{**SMALL_NETS, "transform_hidden": 32})
+    _, learner, episodes = learner_and_batch(config, ENV)  # X_mac's identity has no parameters
+    nets, args = step_inputs(config, learner.params, time_major(episodes))
+    mac.over_time(mac.own_soft_values, nets, *args, slots=1)
+    assert seen == [width]

@@ -332,7 +332,8 @@ def over_time(
     )
     steps, lead = features.shape[0], features.shape[1:-2]
     n, a = u_onehot.shape[-2:]
-    width = max(nets.transform.hidden, nets.utility.hidden_dim, nets.action_width)
+    transform_width = 0 if nets.transform.identity else nets.transform.hidden  # X_mac: no layers
+    width = max(transform_width, nets.utility.hidden_dim, nets.action_width)
     return jax.lax.map(
         lambda x: per_step(nets, critic, *x, alpha),
         (features, u_onehot, state, avail),
