@@ -110,5 +110,13 @@ def test_vdn_macs_gap_is_the_spread_of_each_agents_own_utility(vdn_mac_run):
         )  # [T, B, N, A]
         want = float(jnp.mean(jnp.max(own, -1) - jnp.min(own, -1)))
         assert report["gap"][s] == pytest.approx(want, rel=1e-4, abs=1e-6)
+        # Which action is the critic's best, and which the policy's mode, at each agent-step
+        # (every step is real and every action available in the matrix game).
+        actor = jax.tree.map(lambda x, s=s: x[s], full.learner.params["actor"])
+        logits, _ = unroll(nets.actor, actor, episode_inputs(ep)[:-1], h0)
+        for key, values in (("best_share", own), ("mode_share", logits)):
+            best = np.asarray(jnp.argmax(values, -1)).ravel()
+            want = np.bincount(best, minlength=env.n_actions) / best.size
+            np.testing.assert_allclose(report[key][s], want, atol=1e-6)
         assert 0.0 <= report["argmax_agreement"][s] <= 1.0
         assert report["entropy"][s] <= np.log(env.n_actions) + 1e-6

@@ -15,7 +15,11 @@ seed's networks on its own episodes:
 * for the actor-critics also ``alpha`` at the checkpoint, ``gap_over_alpha``, the
   policies' entropy ``entropy`` and the entropy of ``softmax(own values / α)`` (``critic_softmax_entropy``,
   the policy the exact actor objective is minimised by), and ``argmax_agreement``, how often
-  the policy's mode is the critic's best action.
+  the policy's mode is the critic's best action;
+* ``best_share``: for each action index, the share of those agent-steps at which it is the
+  critic's best action (value-based agents: their greedy action), and for the actor-critics
+  ``mode_share``, the same for the policy's mode (greedy execution). On SMAC index 1 is stop,
+  2-5 the moves and 6 onward the targets, so these say which kind of action a greedy team takes.
 
 ``python experiments/analysis/action_gap.py RUN_DIR [RUN_DIR ...] [--episodes 32]``
 """
@@ -168,6 +172,12 @@ def fop_critics(config: Config, env, params: dict, ep: Episode, alpha: Array) ->
     return q, categorical_log_probs(logits, ep.avail[:-1])
 
 
+def shares(index: Array, n_actions: int, mean) -> list[float]:
+    """For each action ``a < n_actions``, ``mean`` (over the agent-steps with a choice) of
+    ``index == a``."""
+    return [mean((index == a).astype(jnp.float32)) for a in range(n_actions)]
+
+
 PER_SEED = (
     "gap",
     "alpha",
@@ -175,6 +185,8 @@ PER_SEED = (
     "entropy",
     "critic_softmax_entropy",
     "argmax_agreement",
+    "best_share",
+    "mode_share",
 )
 VALUES = {"value": value_based, "mac": actor_critic, "fop": fop_critics}
 
@@ -201,11 +213,14 @@ def report(run_dir: Path, episodes: int) -> dict:
         avail = ep.avail[:-1]
         choice = (jnp.sum(avail, axis=-1) >= 2) & ep.mask[..., None]  # [T, K, N]
         mean = lambda x, c=choice: float(jnp.sum(jnp.where(c, x, 0.0)) / jnp.sum(c))  # noqa: E731
-        figures = {"gap": mean(spread(q, avail))}
+        best_q = jnp.argmax(masked_logits(q, avail), axis=-1)
+        figures = {
+            "gap": mean(spread(q, avail)),
+            "best_share": shares(best_q, avail.shape[-1], mean),
+        }
         if soft:
             alpha = float(alpha)
             critic_log_p = categorical_log_probs(q / alpha, avail)
-            best_q = jnp.argmax(masked_logits(q, avail), axis=-1)
             mode = jnp.argmax(log_p, axis=-1)  # already masked
             figures |= {
                 "alpha": alpha,
@@ -213,10 +228,16 @@ def report(run_dir: Path, episodes: int) -> dict:
                 "entropy": mean(categorical_entropy(log_p, avail)),
                 "critic_softmax_entropy": mean(categorical_entropy(critic_log_p, avail)),
                 "argmax_agreement": mean((best_q == mode).astype(jnp.float32)),
+                "mode_share": shares(mode, avail.shape[-1], mean),
             }
         for key, value in figures.items():
             out.setdefault(key, []).append(value)
     return out
+
+
+def rounded_values(values: list) -> list:
+    """Per-seed figures (numbers, or lists of them) to 4 decimals."""
+    return [rounded_values(v) if isinstance(v, list) else round(v, 4) for v in values]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -226,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     for run in args.runs:
         out = report(run, args.episodes)
-        rounded = {k: [round(x, 4) for x in v] if k in PER_SEED else v for k, v in out.items()}
+        rounded = {k: rounded_values(v) if k in PER_SEED else v for k, v in out.items()}
         print(json.dumps(rounded), flush=True)
     return 0
 
