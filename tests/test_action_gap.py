@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import envs
-from experiments.analysis import action_gap
+from experiments.analysis import action_gap, survival
 from ignt_jax.algos import mac
 from ignt_jax.algos.common import episode_inputs
 from ignt_jax.cli import run
@@ -120,3 +120,41 @@ def test_vdn_macs_gap_is_the_spread_of_each_agents_own_utility(vdn_mac_run):
             np.testing.assert_allclose(report[key][s], want, atol=1e-6)
         assert 0.0 <= report["argmax_agreement"][s] <= 1.0
         assert report["entropy"][s] <= np.log(env.n_actions) + 1e-6
+
+
+def test_survival_averages_what_came_after_each_action_on_a_hand_made_episode():
+    # One episode of 3 real steps and a padded fourth; 2 agents, actions 0 no-op, 1 stop, 2
+    # act. Agent 1 dies after step 0 (only the no-op left), so 2, 1, 1 agents live.
+    avail = np.ones((1, 4, 2, 3), bool)
+    avail[0, 1:, 1, 1:] = False
+    mask = np.array([[True, True, True, False]])
+    reward = np.array([[1.0, 0.0, 2.0, 5.0]])  # the padded 5 must not count
+    actions = np.array([[[2, 2], [1, 0], [2, 0], [0, 0]]])
+    got = survival.by_action(reward, mask, actions, avail, gamma=0.5)
+    # reward to go 1 + 0.25 * 2, 0.5 * 2, 2; live agents to go 2 + 0.5 + 0.25, 1 + 0.5, 1
+    assert got["reward_per_step"] == pytest.approx(1.0)
+    assert got["live_agents_per_step"] == pytest.approx(4 / 3)
+    assert got["share"] == pytest.approx([0.0, 0.25, 0.75])
+    assert got["reward_to_go"][0] is None and got["live_steps_to_go"][0] is None
+    assert got["reward_to_go"][1:] == pytest.approx([1.0, (1.5 + 1.5 + 2.0) / 3])
+    assert got["live_steps_to_go"][1:] == pytest.approx([1.5, (2.75 + 2.75 + 1.0) / 3])
+
+
+def test_survival_on_the_matrix_game_is_each_actions_mean_payoff(vdn_mac_run, capsys):
+    # One-step episodes: both agents live at the only step, so 2 live agents to go after every
+    # action, and the reward to go is the payoff of the episodes in which the action was taken.
+    config, full = full_carry(vdn_mac_run)
+    filled = int(np.max(full.buffer.size))
+    survival.main([str(vdn_mac_run), "--episodes", str(filled)])
+    report = json.loads(capsys.readouterr().out)
+    data = full.buffer.data
+    for s in range(config.seeds):
+        reward = np.asarray(data.reward)[s, :filled, 0]
+        actions = np.asarray(data.actions)[s, :filled, 0]  # [K, N]
+        for a in range(3):
+            taken = actions == a
+            assert report["share"][s][a] == pytest.approx(taken.mean(), abs=1e-4)
+            if taken.any():
+                want = np.broadcast_to(reward[:, None], taken.shape)[taken].mean()
+                assert report["reward_to_go"][s][a] == pytest.approx(want, abs=1e-4)
+                assert report["live_steps_to_go"][s][a] == pytest.approx(2.0)

@@ -236,8 +236,11 @@ def report(run_dir: Path, episodes: int) -> dict:
 
 
 def rounded_values(values: list) -> list:
-    """Per-seed figures (numbers, or lists of them) to 4 decimals."""
-    return [rounded_values(v) if isinstance(v, list) else round(v, 4) for v in values]
+    """Per-seed figures (numbers, or lists of them) to 4 decimals; ``None`` stays."""
+    return [
+        rounded_values(v) if isinstance(v, list) else v if v is None else round(v, 4)
+        for v in values
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
