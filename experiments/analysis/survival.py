@@ -25,10 +25,14 @@ what the entropy bonus adds to an action's soft value, against its ``reward_to_g
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from pathlib import Path
+
+if __name__ == "__main__" and not __package__:
+    sys.path[0] = str(Path(__file__).resolve().parents[2])  # see experiments/__init__.py
+
+import argparse
+import json
 
 import numpy as np
 
