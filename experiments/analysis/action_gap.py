@@ -194,12 +194,7 @@ VALUES = {"value": value_based, "mac": actor_critic, "fop": fop_critics}
 def report(run_dir: Path, episodes: int) -> dict:
     """The run's figures, one value per seed, each seed's networks on its own episodes."""
     config, env, carry = load_recent(run_dir, episodes)
-    out = {
-        "run": run_dir.name,
-        "algo": config.algo,
-        "env": config.env,
-        "env_steps": [int(t) for t in np.asarray(carry.t_env)],
-    }
+    out = run_fields(run_dir, config, carry)
     for s in range(config.seeds):
         ep = seed_batch(carry.buffer.data, s)
         params = jax.tree.map(lambda x, s=s: x[s], carry.learner.params)
@@ -243,16 +238,32 @@ def rounded_values(values: list) -> list:
     ]
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def run_fields(run_dir: Path, config: Config, carry) -> dict:
+    """What names a run in a report: its directory, algorithm, env and each seed's env steps."""
+    return {
+        "run": run_dir.name,
+        "algo": config.algo,
+        "env": config.env,
+        "env_steps": [int(t) for t in np.asarray(carry.t_env)],
+    }
+
+
+def print_reports(doc: str, report, per_seed: tuple[str, ...], episodes: int, argv) -> int:
+    """The command line of a replay analysis: ``RUN_DIR... [--episodes N]``, one JSON object
+    per run from ``report(run_dir, episodes)``, its ``per_seed`` figures to 4 decimals."""
+    p = argparse.ArgumentParser(description=doc.split("\n\n")[0])
     p.add_argument("runs", nargs="+", type=Path)
-    p.add_argument("--episodes", type=int, default=32, help="replayed episodes per seed")
+    p.add_argument("--episodes", type=int, default=episodes, help="replayed episodes per seed")
     args = p.parse_args(argv)
     for run in args.runs:
         out = report(run, args.episodes)
-        rounded = {k: rounded_values(v) if k in PER_SEED else v for k, v in out.items()}
+        rounded = {k: rounded_values(v) if k in per_seed else v for k, v in out.items()}
         print(json.dumps(rounded), flush=True)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return print_reports(__doc__, report, PER_SEED, 32, argv)
 
 
 if __name__ == "__main__":

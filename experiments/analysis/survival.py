@@ -31,12 +31,9 @@ from pathlib import Path
 if __name__ == "__main__" and not __package__:
     sys.path[0] = str(Path(__file__).resolve().parents[2])  # see experiments/__init__.py
 
-import argparse
-import json
-
 import numpy as np
 
-from experiments.analysis.action_gap import load_recent, rounded_values
+from experiments.analysis.action_gap import load_recent, print_reports, run_fields
 
 
 def discounted_to_go(x: np.ndarray, gamma: float) -> np.ndarray:
@@ -89,14 +86,10 @@ PER_SEED = ("reward_per_step", "live_agents_per_step", "share", "reward_to_go", 
 
 
 def report(run_dir: Path, episodes: int) -> dict:
+    """The run's figures (:func:`by_action`), one value per seed, each on its own episodes."""
     config, _, carry = load_recent(run_dir, episodes)
     data = carry.buffer.data
-    out = {
-        "run": run_dir.name,
-        "algo": config.algo,
-        "env": config.env,
-        "env_steps": [int(t) for t in np.asarray(carry.t_env)],
-    }
+    out = run_fields(run_dir, config, carry)
     for s in range(config.seeds):
         figures = by_action(
             np.asarray(data.reward[s]),
@@ -111,15 +104,7 @@ def report(run_dir: Path, episodes: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("runs", nargs="+", type=Path)
-    p.add_argument("--episodes", type=int, default=200, help="replayed episodes per seed")
-    args = p.parse_args(argv)
-    for run in args.runs:
-        out = report(run, args.episodes)
-        per_seed = {k: rounded_values(v) if k in PER_SEED else v for k, v in out.items()}
-        print(json.dumps(per_seed), flush=True)
-    return 0
+    return print_reports(__doc__, report, PER_SEED, 200, argv)
 
 
 if __name__ == "__main__":
