@@ -140,6 +140,13 @@ def test_survival_averages_what_came_after_each_action_on_a_hand_made_episode():
     assert got["live_steps_to_go"][1:] == pytest.approx([1.5, (2.75 + 2.75 + 1.0) / 3])
 
 
+def test_survival_refuses_episodes_without_a_choice_of_action():
+    # Continuous actions have one availability column: no agent-step has a choice.
+    avail = np.ones((1, 2, 2, 1), bool)
+    with pytest.raises(ValueError, match="discrete actions only"):
+        survival.by_action(np.ones((1, 2)), np.ones((1, 2), bool), np.zeros((1, 2, 2)), avail, 0.9)
+
+
 def test_survival_on_the_matrix_game_is_each_actions_mean_payoff(vdn_mac_run, capsys):
     # One-step episodes: both agents live at the only step, so 2 live agents to go after every
     # action, and the reward to go is the payoff of the episodes in which the action was taken.

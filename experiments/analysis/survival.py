@@ -57,6 +57,8 @@ def by_action(
     [K, T, N, A]`` (the availability before each step)."""
     n_actions = avail.shape[-1]
     alive = (avail.sum(-1) >= 2) & mask[..., None]  # [K, T, N]
+    if not alive.any():
+        raise ValueError("no agent-step with two or more available actions (discrete actions only)")
     live = alive.sum(-1).astype(np.float64)
     reward = reward * mask
     reward_to_go = discounted_to_go(reward, gamma)[..., None]
