@@ -61,19 +61,16 @@ def by_action(
         raise ValueError("no agent-step with two or more available actions (discrete actions only)")
     live = alive.sum(-1).astype(np.float64)
     reward = reward * mask
-    reward_to_go = discounted_to_go(reward, gamma)[..., None]
-    live_to_go = discounted_to_go(live, gamma)[..., None]
+    # per agent-step [K, T, N]: what came after the step, the same for every agent of it
+    reward_to_go = np.broadcast_to(discounted_to_go(reward, gamma)[..., None], alive.shape)
+    live_to_go = np.broadcast_to(discounted_to_go(live, gamma)[..., None], alive.shape)
     share, r_go, l_go = [], [], []
     for a in range(n_actions):
         taken = alive & (actions == a)
         count = int(taken.sum())
         share.append(count / int(alive.sum()))
-        r_go.append(
-            float(np.broadcast_to(reward_to_go, taken.shape)[taken].mean()) if count else None
-        )
-        l_go.append(
-            float(np.broadcast_to(live_to_go, taken.shape)[taken].mean()) if count else None
-        )
+        r_go.append(float(reward_to_go[taken].mean()) if count else None)
+        l_go.append(float(live_to_go[taken].mean()) if count else None)
     steps = mask.sum()
     return {
         "reward_per_step": float(reward.sum() / steps),
