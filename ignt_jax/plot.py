@@ -33,10 +33,7 @@ def parse_random(text: str) -> float | str:
 def random_level(run_dirs, metric: str, episodes: int = RANDOM_EPISODES, seed: int = 0) -> float:
     """The uniformly random policy's ``metric`` (``eval_return`` or ``eval_win_rate``) on the
     env every run in ``run_dirs`` trained on (their ``config.json``)."""
-    import jax
-
     import envs
-    from ignt_jax.evaluate import evaluate_random
 
     found = set()
     for d in map(Path, run_dirs):
@@ -51,12 +48,20 @@ def random_level(run_dirs, metric: str, episodes: int = RANDOM_EPISODES, seed: i
     if len(found) != 1:
         raise ValueError(f"--random auto: the runs are on different envs: {sorted(found)}")
     name, params = found.pop()
-    result = evaluate_random(
-        envs.make(name, **json.loads(params)), episodes, jax.random.PRNGKey(seed)
-    )
+    return env_random_level(envs.make(name, **json.loads(params)), metric, episodes, seed)
+
+
+def env_random_level(env, metric: str, episodes: int = RANDOM_EPISODES, seed: int = 0) -> float:
+    """The uniformly random policy's ``metric`` on ``env``: its win rate for a ``*win_rate``
+    metric, else its mean return."""
+    import jax
+
+    from ignt_jax.evaluate import evaluate_random
+
+    result = evaluate_random(env, episodes, jax.random.PRNGKey(seed))
     key = "win_rate" if metric.endswith("win_rate") else "mean_return"
     if key not in result:
-        raise ValueError(f"--random auto: {name} reports no {metric}")
+        raise ValueError(f"--random auto: the env reports no {metric}")
     return float(result[key])
 
 

@@ -127,16 +127,17 @@ def draw_curves(ax, curves: SeedCurves, label: str, color, spread: Spread) -> No
             ax.plot(curves.grid, row, color=color, lw=0.6, alpha=0.45)
 
 
-def new_figure(panels: int, legend_outside: bool = False):
-    """A figure of ``panels`` side by side; each panel is wider by a legend's width when its
-    legend goes outside the axes, so the axes keep their size."""
+def new_figure(panels: int, legend_outside: bool = False, rows: int = 1):
+    """A figure of ``rows`` rows of ``panels`` side by side (its axes row by row); each panel
+    is wider by a legend's width when its legend goes outside the axes, so the axes keep their
+    size."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     width = 6.4 + 2.6 * legend_outside
-    fig = Figure(figsize=(width * panels, 4.2), dpi=120, layout="constrained")
+    fig = Figure(figsize=(width * panels, 4.2 * rows), dpi=120, layout="constrained")
     FigureCanvasAgg(fig)
-    return fig, [fig.add_subplot(1, panels, k + 1) for k in range(panels)]
+    return fig, [fig.add_subplot(rows, panels, k + 1) for k in range(rows * panels)]
 
 
 def finish_axes(
@@ -214,9 +215,14 @@ def plot_groups(
         draw_panel(ax, groups, y, x, spread, random if panel == 0 else None, legend)
     if title:
         fig.suptitle(title)
+    return save_figure(fig, out_png)
+
+
+def save_figure(fig, out_png: str | os.PathLike[str]) -> Path:
+    """Write ``fig`` to ``out_png`` (parents created), through a temp file renamed into place,
+    so that a kill mid-write leaves the old figure."""
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
-    # Drawn to a temp file and renamed into place: a kill mid-write leaves the old figure.
     tmp = out.with_name(f".{out.name}.tmp")
     fig.savefig(tmp, format=out.suffix.lstrip(".") or "png")
     os.replace(tmp, out)
