@@ -56,7 +56,7 @@ def test_rollout_plays_evaluates_episodes_for_a_deterministic_policy():
     assert bool(jnp.all(jnp.where(steps["real"], True, steps["live"] == 0)))
 
 
-def test_moving_west_outlives_every_other_move_on_mmm2(capsys):
+def test_moving_west_outlives_moving_east_on_mmm2(capsys):
     """The finding RESULTS cites: the enemy attack-moves to the allies' spawn point, so a
     team that keeps moving west, away from it, lives several times longer than one that
     moves east into it, and deals no damage."""
