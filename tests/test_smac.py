@@ -9,7 +9,7 @@ import pytest
 
 import envs
 from envs.core import AutoReset
-from envs.smac import MAPS, SMAC, evaluate, focus_fire_policy
+from envs.smac import MAPS, SMAC, evaluate, focus_fire_policy, kite_policy
 from envs.smac import simulation as S
 from envs.smac import units as U
 from envs.smac import world as W
@@ -303,6 +303,27 @@ def test_focus_fire_8m_max_return_and_win_rate(env_cache):
     np.testing.assert_allclose(ret[won], 20.0, rtol=1e-4)
     assert np.all(ret[~won] < 20.0)
     assert np.all(np.asarray(length) <= env.max_steps)
+
+
+def test_kiting_wins_3s_vs_5z_where_focus_fire_cannot(env_cache):
+    """Stalkers outrange and outrun zealots: shooting when the weapon is ready and stepping
+    back while it is not wins the map (32 of 32 episodes when measured, RESULTS.md), and
+    every action the policy takes is available."""
+    env = get_env(env_cache, "3s_vs_5z")
+    out = jax.jit(lambda k: evaluate(env, kite_policy, k, 8))(jax.random.PRNGKey(0))
+    assert np.mean(np.asarray(out["won"])) >= 0.75
+    _, state = env.reset(jax.random.PRNGKey(1))
+
+    def step(state, key):
+        actions = kite_policy(env, state)
+        ok = jnp.take_along_axis(env.avail_actions(state), actions[:, None], 1)
+        _, state, _, _, _ = env.step(key, state, actions)
+        return state, jnp.all(ok)
+
+    _, valid = jax.jit(
+        lambda s: jax.lax.scan(step, s, jax.random.split(jax.random.PRNGKey(2), 60))
+    )(state)
+    assert bool(jnp.all(valid))
 
 
 def test_focus_fire_3s_vs_5z_sanity(env_cache):

@@ -46,9 +46,9 @@ from __future__ import annotations
 from envs import register
 from envs.smac.env import SMAC, SMACState
 from envs.smac.maps import MAPS
-from envs.smac.policies import evaluate, focus_fire_policy
+from envs.smac.policies import evaluate, focus_fire_policy, kite_policy
 
-__all__ = ["MAPS", "SMAC", "SMACState", "evaluate", "focus_fire_policy"]
+__all__ = ["MAPS", "SMAC", "SMACState", "evaluate", "focus_fire_policy", "kite_policy"]
 
 
 def _factory(map_name: str):

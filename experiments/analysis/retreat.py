@@ -9,7 +9,7 @@ simple policy does to the team's life on a map, from the map's own start:
 * ``stop``: every live agent stops;
 * ``north``, ``south``, ``east``, ``west``: every live agent makes that move while it is
   available, else stops;
-* ``focus``: :func:`envs.smac.policies.focus_fire_policy`.
+* ``focus``, ``kite``: :func:`envs.smac.policies.focus_fire_policy` and ``kite_policy``.
 
 For each policy it runs ``--episodes`` episodes and prints one JSON object with the mean and
 the standard deviation over episodes of: the episode's ``length``, its ``return`` and
@@ -37,7 +37,7 @@ import numpy as np
 
 import envs
 from envs.smac import SMAC, SMACState
-from envs.smac.policies import focus_fire_policy
+from envs.smac.policies import focus_fire_policy, kite_policy
 
 Array = jax.Array
 Policy = Callable[[SMAC, SMACState, Array], Array]
@@ -66,6 +66,7 @@ POLICIES: dict[str, Policy] = {
     "stop": move_policy(STOP),
     **{name: move_policy(a) for name, a in MOVES.items()},
     "focus": lambda env, state, key: focus_fire_policy(env, state),
+    "kite": lambda env, state, key: kite_policy(env, state),
 }
 
 

@@ -9,8 +9,9 @@ importable) are timed the same way; MPE2 runs one numpy env with random actions.
   MPE2's ``simple_spread_v3``.
 * ``--family smac``: the SMAC-style maps ``--maps`` (default 3s_vs_5z, 8m) against JaxMARL's
   SMAX (``HeuristicEnemySMAX``), batches up to 1024.
-* ``--focus-fire EPISODES``: instead, the win rate of the scripted focus-fire policy on every
-  SMAC map (a measure of each map's difficulty).
+* ``--focus-fire EPISODES``: instead, the win rates of the scripted team policies (focus
+  fire, and kiting: ``envs.smac.focus_fire_policy`` and ``kite_policy``) on every SMAC map
+  (a measure of each map's difficulty, and of whether it can be won in this simulation).
 
 JaxMARL must not change this project's jax, so run it from a separate venv that sees the main
 site-packages (``python -m venv --system-site-packages PEER_VENV``, then
@@ -221,25 +222,28 @@ def family_smac(args: argparse.Namespace) -> dict:
     return results
 
 
-def focus_fire_win_rates(maps=tuple(envs.smac.MAPS), n_episodes: int = 64, seed: int = 0) -> dict:
-    """Win rate, mean return and length of ``envs.smac.focus_fire_policy`` per map."""
-    from envs.smac import evaluate, focus_fire_policy
+def scripted_win_rates(maps=tuple(envs.smac.MAPS), n_episodes: int = 64, seed: int = 0) -> dict:
+    """Win rate, mean return and length of each scripted team policy per map:
+    ``{map: {"focus_fire": ..., "kite": ...}}``."""
+    from envs.smac import evaluate, focus_fire_policy, kite_policy
 
     out = {}
     for map_name in maps:
         env = envs.make(f"smac:{map_name}")
-        t0 = time.perf_counter()
-        res = jax.jit(lambda k, env=env: evaluate(env, focus_fire_policy, k, n_episodes))(
-            jax.random.PRNGKey(seed)
-        )
-        out[map_name] = {
-            "win_rate": float(res["won"].mean()),
-            "mean_return": float(res["return"].mean()),
-            "mean_length": float(res["length"].mean()),
-            "episodes": n_episodes,
-            "wall_s": time.perf_counter() - t0,
-        }
-        print(json.dumps({map_name: out[map_name]}), file=sys.stderr, flush=True)
+        out[map_name] = {}
+        for name, policy in (("focus_fire", focus_fire_policy), ("kite", kite_policy)):
+            t0 = time.perf_counter()
+            res = jax.jit(lambda k, env=env, p=policy: evaluate(env, p, k, n_episodes))(
+                jax.random.PRNGKey(seed)
+            )
+            out[map_name][name] = {
+                "win_rate": float(res["won"].mean()),
+                "mean_return": float(res["return"].mean()),
+                "mean_length": float(res["length"].mean()),
+                "episodes": n_episodes,
+                "wall_s": time.perf_counter() - t0,
+            }
+            print(json.dumps({map_name: {name: out[map_name][name]}}), file=sys.stderr, flush=True)
     return out
 
 
@@ -259,11 +263,12 @@ def main(argv=None) -> None:
     )
     parser.add_argument(
         "--focus-fire", type=int, default=0, metavar="EPISODES",
-        help="instead, report focus-fire win rates on every SMAC map over EPISODES episodes",
+        help="instead, report the scripted policies' win rates (focus fire, kiting) on every "
+        "SMAC map over EPISODES episodes",
     )  # fmt: skip
     args = parser.parse_args(argv)
     if args.focus_fire:
-        result = focus_fire_win_rates(n_episodes=args.focus_fire)
+        result = scripted_win_rates(n_episodes=args.focus_fire)
     else:
         families = sorted(FAMILIES) if args.family == "all" else [args.family]
         result = {name: FAMILIES[name](args) for name in families}
