@@ -61,7 +61,7 @@ def env_random_level(env, metric: str, episodes: int = RANDOM_EPISODES, seed: in
     result = evaluate_random(env, episodes, jax.random.PRNGKey(seed))
     key = "win_rate" if metric.endswith("win_rate") else "mean_return"
     if key not in result:
-        raise ValueError(f"--random auto: the env reports no {metric}")
+        raise ValueError(f"--random auto: {type(env).__name__} reports no {metric}")
     return float(result[key])
 
 
