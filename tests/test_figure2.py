@@ -43,7 +43,13 @@ def test_parse_run_reads_map_algo_and_rejects_what_is_not_a_cell():
         ("MMM2", "fop_ignt"),
         figure2.Path("a/b.csv"),
     )
-    for bad in ("MMM2/fop_ignt", "MMM2=x.csv", "8m/vdn=x.csv", "MMM2/iql=x.csv"):
+    for bad in (
+        "MMM2/fop_ignt",
+        "MMM2=x.csv",
+        "8m/vdn=x.csv",
+        "MMM2/iql=x.csv",
+        "MMM2/fop_x=y.csv",
+    ):
         with pytest.raises(argparse.ArgumentTypeError):
             figure2.parse_run(bad)
 

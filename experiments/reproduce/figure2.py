@@ -32,6 +32,7 @@ from ignt_jax.io.plotting import (
 
 MAPS = ("1c3s5z", "3s_vs_5z", "MMM2")  # the paper's rows: easy, hard, super hard
 GROUPS = ("vdn", "qmix", "qtran", "fop")  # the paper's columns
+FORMS = {"": "", "ignt": "+IGNT", "mac": "_mac"}  # each group's runs: X, X_ignt, X_mac
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 # smac.py's results, then qtran_gap.py's (the QTRAN group on 3s_vs_5z ran there, Fig. 1c)
 DEFAULT_RESULTS = (RESULTS / "smac", RESULTS / "qtran_gap")
@@ -40,7 +41,7 @@ DEFAULT_RESULTS = (RESULTS / "smac", RESULTS / "qtran_gap")
 def label(algo: str) -> str:
     """The paper's name of ``algo``: ``vdn_ignt`` -> ``VDN+IGNT``, ``vdn_mac`` -> ``VDN_mac``."""
     base, _, form = algo.partition("_")
-    return base.upper() + {"": "", "ignt": "+IGNT", "mac": "_mac"}[form]
+    return base.upper() + FORMS[form]
 
 
 def parse_run(text: str) -> tuple[tuple[str, str], Path]:
@@ -49,9 +50,10 @@ def parse_run(text: str) -> tuple[tuple[str, str], Path]:
     task, slash, algo = key.partition("/")
     if not (sep and slash and path):
         raise argparse.ArgumentTypeError(f"{text!r} is not MAP/ALGO=CSV")
-    if task not in MAPS or algo.partition("_")[0] not in GROUPS:
+    group, _, form = algo.partition("_")
+    if task not in MAPS or group not in GROUPS or form not in FORMS:
         raise argparse.ArgumentTypeError(
-            f"{text!r}: MAP is one of {MAPS}, ALGO of a group {GROUPS}"
+            f"{text!r}: MAP is one of {MAPS}, ALGO a group {GROUPS} with a suffix {tuple(FORMS)}"
         )
     return (task, algo), Path(path)
 
@@ -85,7 +87,7 @@ def draw_figure2(metric: str, dirs, runs: dict, spread: str = "std", random: dic
             ax = axes[r * len(GROUPS) + c]
             ax.set_title(f"{task}, the {label(group)} group", fontsize="medium")
             curves = {}
-            for algo in (group, f"{group}_ignt", f"{group}_mac"):
+            for algo in (f"{group}_{form}".rstrip("_") for form in FORMS):
                 path = find_csv(task, algo, dirs, runs)
                 rows = read_csv_rows(path) if path else []
                 if has_values(rows, metric):
