@@ -10,6 +10,7 @@ import pytest
 
 import envs
 from envs.smac import evaluate, focus_fire_policy
+from envs.smac.policies import play
 from experiments.analysis import retreat
 
 
@@ -43,11 +44,11 @@ def test_move_policy_moves_while_it_can_else_stops_and_dead_agents_no_op():
     assert counts.min() > 340 and counts.max() < 460
 
 
-def test_rollout_plays_evaluates_episodes_for_a_deterministic_policy():
+def test_play_plays_evaluates_episodes_for_a_deterministic_policy():
     env = envs.make("smac:8m")
     key = jax.random.PRNGKey(3)
     ref = jax.jit(lambda k: evaluate(env, focus_fire_policy, k, 4))(key)
-    steps = jax.jit(lambda k: retreat.rollout(env, retreat.POLICIES["focus"], k, 4))(key)
+    steps = jax.jit(lambda k: play(env, retreat.POLICIES["focus"], k, 4))(key)
     np.testing.assert_array_equal(steps["real"].sum(-1), ref["length"])
     np.testing.assert_array_equal(steps["won"], ref["won"])
     np.testing.assert_allclose(steps["reward"].sum(-1), ref["return"], rtol=1e-6)

@@ -124,6 +124,40 @@ def kite_policy(env: SMAC, state: SMACState) -> Array:
     return _team_actions(env, state, avail, fight, _team_centroid(env, state))
 
 
+def play(
+    env: SMAC, policy: Callable[[SMAC, SMACState, Array], Array], key: Array, n_episodes: int
+) -> dict[str, Array]:
+    """Run ``n_episodes`` vmapped episodes of a team ``policy(env, state, key)`` (its own key
+    each step), from ``env.reset``, for the episode limit.
+
+    Returns each step's ``reward``, ``live`` (live agents before the step) and ``real`` (the
+    episode not yet over), ``[n_episodes, max_steps]``, and each episode's ``won``
+    ``[n_episodes]``; after the episode ends the steps count nothing. Jittable (``env`` and
+    ``policy`` static).
+    """
+    n = env.num_agents
+
+    def episode(key: Array) -> dict[str, Array]:
+        _, state = env.reset(key)
+
+        def body(carry, k):
+            state, done, won = carry
+            _, nxt, r, d, info = env.step(k, state, policy(env, state, jax.random.fold_in(k, 1)))
+            out = {
+                "reward": jnp.where(done, 0.0, r),
+                "live": jnp.where(done, 0, jnp.sum(state.world.alive[:n])),
+                "real": ~done,
+            }
+            state = jax.tree.map(lambda a, b: jnp.where(done, a, b), state, nxt)
+            return (state, done | d, won | (~done & info["won"])), out
+
+        init = (state, jnp.bool_(False), jnp.bool_(False))
+        (_, _, won), steps = jax.lax.scan(body, init, jax.random.split(key, env.max_steps))
+        return {**steps, "won": won}
+
+    return jax.vmap(episode)(jax.random.split(key, n_episodes))
+
+
 def evaluate(
     env: SMAC, policy: Callable[[SMAC, SMACState], Array], key: Array, n_episodes: int
 ) -> dict[str, Array]:
@@ -132,25 +166,9 @@ def evaluate(
     Returns per-episode ``return``, ``won`` and ``length`` (``[n_episodes]`` each). Jittable
     (``env`` and ``policy`` static).
     """
-
-    def episode(key: Array) -> dict[str, Array]:
-        _, state = env.reset(key)
-
-        def body(carry, k):
-            state, done, ret, won, length = carry
-            _, nxt, r, d, info = env.step(k, state, policy(env, state))
-            state = jax.tree.map(lambda a, b: jnp.where(done, a, b), state, nxt)
-            carry = (
-                state,
-                done | d,
-                ret + jnp.where(done, 0.0, r),
-                won | (~done & info["won"]),
-                length + (~done).astype(jnp.int32),
-            )
-            return carry, None
-
-        init = (state, jnp.bool_(False), jnp.float32(0), jnp.bool_(False), jnp.int32(0))
-        carry, _ = jax.lax.scan(body, init, jax.random.split(key, env.max_steps))
-        return {"return": carry[2], "won": carry[3], "length": carry[4]}
-
-    return jax.vmap(episode)(jax.random.split(key, n_episodes))
+    steps = play(env, lambda env, state, key: policy(env, state), key, n_episodes)
+    return {
+        "return": jnp.sum(steps["reward"], -1),
+        "won": steps["won"],
+        "length": jnp.sum(steps["real"], -1, dtype=jnp.int32),
+    }

@@ -37,7 +37,7 @@ import numpy as np
 
 import envs
 from envs.smac import SMAC, SMACState
-from envs.smac.policies import focus_fire_policy, kite_policy
+from envs.smac.policies import focus_fire_policy, kite_policy, play
 
 Array = jax.Array
 Policy = Callable[[SMAC, SMACState, Array], Array]
@@ -70,37 +70,9 @@ POLICIES: dict[str, Policy] = {
 }
 
 
-def rollout(env: SMAC, policy: Policy, key: Array, n_episodes: int) -> dict[str, Array]:
-    """``n_episodes`` vmapped episodes of ``policy``, each step's ``reward``, ``live`` (live
-    agents before the step) and ``real`` (the episode not yet over), ``[n_episodes, T]``, and
-    each episode's ``won``. Uses ``evaluate``'s keys for the env, so a deterministic policy
-    plays the same episodes as :func:`envs.smac.policies.evaluate`."""
-    n = env.num_agents
-
-    def episode(key: Array) -> dict[str, Array]:
-        _, state = env.reset(key)
-
-        def body(carry, k):
-            state, done, won = carry
-            actions = policy(env, state, jax.random.fold_in(k, 1))
-            _, nxt, r, d, info = env.step(k, state, actions)
-            out = {
-                "reward": jnp.where(done, 0.0, r),
-                "live": jnp.where(done, 0, jnp.sum(state.world.alive[:n])),
-                "real": ~done,
-            }
-            state = jax.tree.map(lambda a, b: jnp.where(done, a, b), state, nxt)
-            return (state, done | d, won | (~done & info["won"])), out
-
-        init = (state, jnp.bool_(False), jnp.bool_(False))
-        (_, _, won), steps = jax.lax.scan(body, init, jax.random.split(key, env.max_steps))
-        return {**steps, "won": won}
-
-    return jax.vmap(episode)(jax.random.split(key, n_episodes))
-
-
 def summarise(steps: dict[str, np.ndarray], gamma: float) -> dict[str, list[float]]:
-    """``[mean, std]`` over episodes of each episode figure, from :func:`rollout`'s output."""
+    """``[mean, std]`` over episodes of each episode figure, from
+    :func:`envs.smac.policies.play`'s output."""
     discount = gamma ** np.arange(steps["reward"].shape[-1])
     figures = {
         "length": steps["real"].sum(-1),
@@ -125,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--env must be a smac:* map, got {args.env!r}")
     env = envs.make(args.env)
     for name in args.policies:
-        run = jax.jit(lambda k, p=POLICIES[name]: rollout(env, p, k, args.episodes))
+        run = jax.jit(lambda k, p=POLICIES[name]: play(env, p, k, args.episodes))
         steps = jax.tree.map(np.asarray, run(jax.random.PRNGKey(args.seed)))
         row = {"env": args.env, "policy": name, "episodes": args.episodes}
         print(json.dumps({**row, **summarise(steps, args.gamma)}), flush=True)
