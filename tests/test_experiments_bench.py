@@ -28,7 +28,7 @@ def test_a_bench_script_run_as_a_file_imports_the_envs_package_not_itself():
     script = str(child.ROOT / "experiments" / "bench" / "envs.py")
     record = child.run_child([sys.executable, script, "--help"], child.ROOT, {}, 120)
     assert record["rc"] == 0, record["stderr"][-500:]
-    assert "--focus-fire" in record["stdout"]
+    assert "--scripted" in record["stdout"]
 
 
 def test_jaxmarl_counts_whole_updates_only():

@@ -9,7 +9,7 @@ importable) are timed the same way; MPE2 runs one numpy env with random actions.
   MPE2's ``simple_spread_v3``.
 * ``--family smac``: the SMAC-style maps ``--maps`` (default 3s_vs_5z, 8m) against JaxMARL's
   SMAX (``HeuristicEnemySMAX``), batches up to 1024.
-* ``--focus-fire EPISODES``: instead, the win rates of the scripted team policies (focus
+* ``--scripted EPISODES``: instead, the win rates of the scripted team policies (focus
   fire, and kiting: ``envs.smac.focus_fire_policy`` and ``kite_policy``) on every SMAC map
   (a measure of each map's difficulty, and of whether it can be won in this simulation).
 
@@ -20,7 +20,7 @@ site-packages (``python -m venv --system-site-packages PEER_VENV``, then
     python experiments/bench/envs.py                                    # --family mpe
     python experiments/bench/envs.py --family smac
     PEER_VENV/bin/python experiments/bench/envs.py --family all --batch-sizes 1 64 1024 8192
-    python experiments/bench/envs.py --focus-fire 64
+    python experiments/bench/envs.py --scripted 64
 """
 
 from __future__ import annotations
@@ -262,13 +262,13 @@ def main(argv=None) -> None:
         "--min-env-steps", type=int, default=65536, help="smac family: env steps per rollout"
     )
     parser.add_argument(
-        "--focus-fire", type=int, default=0, metavar="EPISODES",
+        "--scripted", type=int, default=0, metavar="EPISODES",
         help="instead, report the scripted policies' win rates (focus fire, kiting) on every "
         "SMAC map over EPISODES episodes",
     )  # fmt: skip
     args = parser.parse_args(argv)
-    if args.focus_fire:
-        result = scripted_win_rates(n_episodes=args.focus_fire)
+    if args.scripted:
+        result = scripted_win_rates(n_episodes=args.scripted)
     else:
         families = sorted(FAMILIES) if args.family == "all" else [args.family]
         result = {name: FAMILIES[name](args) for name in families}
