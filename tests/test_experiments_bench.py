@@ -117,3 +117,13 @@ def test_every_cost_variant_is_a_valid_config_of_its_x():
                 assert config.transform_hidden == 48
             assert (config.actor_torso == "critic") == ("critic-torso" in name)
             assert (config.transform_trunk == "shared") == ("shared" in name)
+
+
+def test_a_timing_without_warm_up_chunks_counts_the_env_steps_from_zero():
+    # Compilation is ahead of time, so a chunk timed first runs the compiled program; its
+    # steps are all the run's: one iteration of n_envs full-length MPE episodes.
+    fields = ignt_speed.fields_for("mpe", "vdn", "mpe:cooperative_navigation", 1)
+    out = ignt_speed.worker({"variants": {"vdn": fields}, "rounds": 2, "warmup": 0})["vdn"]
+    assert out["env_steps"] == [fields["n_envs"] * 25] * 2
+    assert out["mean_episode_length"] == 25.0
+    assert len(out["chunk_s"]) == 2 and out["compile_s"] > 0

@@ -44,17 +44,36 @@ def test_move_policy_moves_while_it_can_else_stops_and_dead_agents_no_op():
     assert counts.min() > 340 and counts.max() < 460
 
 
-def test_play_plays_evaluates_episodes_for_a_deterministic_policy():
+def test_play_matches_an_episode_stepped_by_hand_and_evaluate_sums_it():
     env = envs.make("smac:8m")
     key = jax.random.PRNGKey(3)
-    ref = jax.jit(lambda k: evaluate(env, focus_fire_policy, k, 4))(key)
-    steps = jax.jit(lambda k: play(env, retreat.POLICIES["focus"], k, 4))(key)
-    np.testing.assert_array_equal(steps["real"].sum(-1), ref["length"])
-    np.testing.assert_array_equal(steps["won"], ref["won"])
-    np.testing.assert_allclose(steps["reward"].sum(-1), ref["return"], rtol=1e-6)
-    # all eight agents live at the first step, and none counts once the episode is over
-    assert bool(jnp.all(steps["live"][:, 0] == 8))
-    assert bool(jnp.all(jnp.where(steps["real"], True, steps["live"] == 0)))
+    steps = jax.jit(lambda k: play(env, retreat.POLICIES["focus"], k, 2))(key)
+    # The first episode stepped one env step at a time in Python, with the keys play draws:
+    # one per episode from `key`, one per step from the episode's.
+    episode_key = jax.random.split(key, 2)[0]
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    _, state = reset(episode_key)
+    rewards, live, won = [], [], False
+    for k in jax.random.split(episode_key, env.max_steps):
+        live.append(int(jnp.sum(state.world.alive[: env.num_agents])))
+        _, state, reward, done, info = step(k, state, focus_fire_policy(env, state))
+        rewards.append(float(reward))
+        if bool(done):
+            won = bool(info["won"])
+            break
+    length = len(rewards)
+    assert 0 < length < env.max_steps  # the battle ends before the limit
+    np.testing.assert_array_equal(steps["real"][0], np.arange(env.max_steps) < length)
+    np.testing.assert_allclose(steps["reward"][0, :length], rewards, rtol=1e-6)
+    np.testing.assert_array_equal(steps["live"][0, :length], live)
+    assert bool(steps["won"][0]) == won
+    # after the episode is over its steps count nothing
+    assert not np.any(steps["reward"][0, length:]) and not np.any(steps["live"][0, length:])
+    # evaluate (the deterministic policy's returns, wins and lengths) sums play's steps
+    ref = jax.jit(lambda k: evaluate(env, focus_fire_policy, k, 2))(key)
+    np.testing.assert_array_equal(ref["length"], steps["real"].sum(-1))
+    np.testing.assert_array_equal(ref["won"], steps["won"])
+    np.testing.assert_allclose(ref["return"], steps["reward"].sum(-1), rtol=1e-6)
 
 
 def test_moving_west_outlives_moving_east_on_mmm2(capsys):

@@ -96,15 +96,17 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
         carry = jax.jit(vmap_seeds(init))(seed_keys(config))
         step = jax.jit(vmap_seeds(step), donate_argnums=0).lower(carry).compile()
         compile_s = time.perf_counter() - start
+        last = (0, 0)  # env steps and episodes so far, summed over the seeds
         for _ in range(spec["warmup"]):  # the replay fills; updates start
             carry, metrics = step(carry)
-        metrics = jax.device_get(metrics)
+            metrics = jax.device_get(metrics)
+            last = (int(np.sum(metrics["env_steps"])), int(np.sum(metrics["episodes"])))
         runs[name] = {
             "step": step,
             "carry": carry,
             "compile_s": compile_s,
             "seeds": config.seeds,
-            "last": (int(np.sum(metrics["env_steps"])), int(np.sum(metrics["episodes"]))),
+            "last": last,
             "chunk_s": [],
             "env_steps": [],
             "episodes": [],

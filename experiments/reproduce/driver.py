@@ -32,13 +32,13 @@ from typing import Any
 
 import numpy as np
 
+from experiments.reproduce.paths import RESULTS, ROOT
 from ignt_jax.config import ACTOR_ESTIMATORS, CHOICES, PRESETS, default_preset, preset
 from ignt_jax.train import run
 
-ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "experiments" / "configs"
 BENCH_RESULTS = ROOT / "experiments" / "bench" / "results"
-RUN_HOURS = ROOT / "experiments" / "results" / "run_hours.json"
+RUN_HOURS = RESULTS / "run_hours.json"
 MIRROR_INTERVAL_S = 60.0
 # MPE tasks are estimated from cooperative navigation's measured rate (mpe_rates.py).
 MPE_RATE_ENV = "mpe:cooperative_navigation"
@@ -414,7 +414,7 @@ def build_parser(exp: Experiment, description: str) -> argparse.ArgumentParser:
     p.add_argument("--out", default=f"runs/reproduce/{exp.name}", help="run directories")
     p.add_argument(
         "--results",
-        default=str(ROOT / "experiments" / "results" / exp.name),
+        default=str(RESULTS / exp.name),
         help="where each run's metrics.csv and each task's plot go",
     )
     p.add_argument("--estimate", action="store_true", help="print the hours; run nothing")

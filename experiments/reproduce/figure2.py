@@ -20,6 +20,7 @@ from pathlib import Path
 if __name__ == "__main__" and not __package__:
     sys.path[0] = str(Path(__file__).resolve().parents[2])  # see experiments/__init__.py
 
+from experiments.reproduce.paths import RESULTS
 from ignt_jax.io.metrics import read_csv_rows
 from ignt_jax.io.plotting import (
     AXIS_LABELS,
@@ -33,7 +34,6 @@ from ignt_jax.io.plotting import (
 MAPS = ("1c3s5z", "3s_vs_5z", "MMM2")  # the paper's rows: easy, hard, super hard
 GROUPS = ("vdn", "qmix", "qtran", "fop")  # the paper's columns
 FORMS = {"": "", "ignt": "+IGNT", "mac": "_mac"}  # each group's runs: X, X_ignt, X_mac
-RESULTS = Path(__file__).resolve().parents[1] / "results"
 # smac.py's results, then qtran_gap.py's (the QTRAN group on 3s_vs_5z ran there, Fig. 1c)
 DEFAULT_RESULTS = (RESULTS / "smac", RESULTS / "qtran_gap")
 
