@@ -3,6 +3,7 @@ count."""
 
 import sys
 
+import envs
 from experiments.bench import child, cost_variants, ignt_speed, peer_jaxmarl
 from ignt_jax.config import preset
 
@@ -122,8 +123,10 @@ def test_every_cost_variant_is_a_valid_config_of_its_x():
 def test_a_timing_without_warm_up_chunks_counts_the_env_steps_from_zero():
     # Compilation is ahead of time, so a chunk timed first runs the compiled program; its
     # steps are all the run's: one iteration of n_envs full-length MPE episodes.
-    fields = ignt_speed.fields_for("mpe", "vdn", "mpe:cooperative_navigation", 1)
+    env = "mpe:cooperative_navigation"
+    fields = ignt_speed.fields_for("mpe", "vdn", env, 1)
+    limit = envs.make(env).max_steps  # MPE's episodes all run to the limit
     out = ignt_speed.worker({"variants": {"vdn": fields}, "rounds": 2, "warmup": 0})["vdn"]
-    assert out["env_steps"] == [fields["n_envs"] * 25] * 2
-    assert out["mean_episode_length"] == 25.0
+    assert out["env_steps"] == [fields["n_envs"] * limit] * 2
+    assert out["mean_episode_length"] == limit
     assert len(out["chunk_s"]) == 2 and out["compile_s"] > 0
