@@ -30,11 +30,11 @@ import time
 from typing import Any
 
 from experiments.bench.ignt_speed import fields_for, hours_per_1e6, median_rate, run_worker
+from experiments.paths import MPE_RATES
 
 ENV = "mpe:cooperative_navigation"
 PRESET = "mpe"
 ALGOS = ("vdn", "vdn_ignt", "vdn_mac", "qtran", "qtran_ignt", "qtran_mac")  # Fig. 3's
-OUT = Path(__file__).resolve().parent / "results" / "mpe_rates.json"
 
 
 def measure(algo: str, args: argparse.Namespace) -> dict[str, Any]:
@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=2, help="chunks before timing")
     p.add_argument("--chunk-iterations", type=int, default=20, help="8 x 25 env steps each")
     p.add_argument("--timeout", type=float, default=240.0, help="seconds per algorithm")
-    p.add_argument("--out", default=str(OUT))
+    p.add_argument("--out", default=str(MPE_RATES))
     p.add_argument(
         "--update", action="store_true", help="keep --out's rows of the algorithms not run"
     )

@@ -32,12 +32,11 @@ from typing import Any
 
 import numpy as np
 
-from experiments.reproduce.paths import RESULTS, ROOT
+from experiments.paths import BENCH_RESULTS, MPE_RATES, RESULTS, ROOT
 from ignt_jax.config import ACTOR_ESTIMATORS, CHOICES, PRESETS, default_preset, preset
 from ignt_jax.train import run
 
 CONFIGS = ROOT / "experiments" / "configs"
-BENCH_RESULTS = ROOT / "experiments" / "bench" / "results"
 RUN_HOURS = RESULTS / "run_hours.json"
 MIRROR_INTERVAL_S = 60.0
 # MPE tasks are estimated from cooperative navigation's measured rate (mpe_rates.py).
@@ -434,7 +433,7 @@ def build_parser(exp: Experiment, description: str) -> argparse.ArgumentParser:
         help="--table of the evaluations at most this many env steps in (e.g. 1e5)",
     )
     p.add_argument("--hours-table", default=str(BENCH_RESULTS / "hours.json"))
-    p.add_argument("--mpe-rates", default=str(BENCH_RESULTS / "mpe_rates.json"))
+    p.add_argument("--mpe-rates", default=str(MPE_RATES))
     p.add_argument(
         "--run-hours",
         default=str(RUN_HOURS),

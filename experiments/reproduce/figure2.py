@@ -20,7 +20,7 @@ from pathlib import Path
 if __name__ == "__main__" and not __package__:
     sys.path[0] = str(Path(__file__).resolve().parents[2])  # see experiments/__init__.py
 
-from experiments.reproduce.paths import RESULTS
+from experiments.paths import RESULTS
 from ignt_jax.io.metrics import read_csv_rows
 from ignt_jax.io.plotting import (
     AXIS_LABELS,
