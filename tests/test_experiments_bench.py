@@ -130,3 +130,26 @@ def test_a_timing_without_warm_up_chunks_counts_the_env_steps_from_zero():
     assert out["env_steps"] == [fields["n_envs"] * limit] * 2
     assert out["mean_episode_length"] == limit
     assert len(out["chunk_s"]) == 2 and out["compile_s"] > 0
+
+
+def test_the_loop_bench_runs_the_same_updates_as_calling_them_in_turn():
+    import jax
+    import numpy as np
+
+    from experiments.bench.soft_values import synthetic_batch, update_call
+    from experiments.bench.update_in_loop import updates_in_scan
+
+    env = "games:matrix"
+    batch = synthetic_batch(envs.make(env), 4)
+    algorithm, (learner, batch, key, t_env) = update_call("matrix", env, "vdn", {}, batch)
+    looped = updates_in_scan(algorithm.update, 3)(learner, batch, key, t_env)
+    in_turn = learner
+    for k in jax.random.split(key, 3):
+        in_turn, _ = algorithm.update(in_turn, batch, k, t_env)
+    for a, b in zip(jax.tree.leaves(looped.params), jax.tree.leaves(in_turn.params)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    moved = [
+        not np.allclose(a, b)
+        for a, b in zip(jax.tree.leaves(looped.params), jax.tree.leaves(learner.params))
+    ]
+    assert any(moved)  # the updates did change the parameters
