@@ -210,3 +210,17 @@ def test_cli_takes_the_legend_place_and_the_library_rejects_an_unknown_one(tmp_p
     with pytest.raises(SystemExit):
         main([str(run), "--out", str(outside), "--legend", "top"])
     assert "invalid choice: 'top'" in capsys.readouterr().err
+
+
+def test_a_panel_of_more_groups_than_the_default_cycle_still_tells_each_apart(tmp_path):
+    from matplotlib.colors import to_rgba
+    from matplotlib.figure import Figure
+
+    # A task's overview draws every algorithm of Fig. 2: 12 groups, past the 10 of C0..C9.
+    runs = [smac_like_run(tmp_path / f"run{k}", f"algo{k:02d}") for k in range(12)]
+    groups = run_groups(runs, "eval_return")
+    assert len(groups) == 12
+    ax = Figure().add_subplot()
+    draw_panel(ax, groups, "eval_return")
+    means = ax.lines[::3]  # per group: the mean, then one thin line per seed (2 seeds)
+    assert len({to_rgba(line.get_color()) for line in means}) == 12

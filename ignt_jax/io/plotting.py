@@ -107,6 +107,18 @@ def align_seeds(curves: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> SeedCurv
     return SeedCurves(grid=grid, values=values, seeds=tuple(curves))
 
 
+def group_colors(n: int) -> list:
+    """``n`` colours, one per group of a panel: matplotlib's default cycle (``C0`` ... ``C9``)
+    for up to 10 groups, else the 20 of ``tab20`` (a task's overview draws all 12 of Fig. 2's
+    algorithms), repeating only past 20."""
+    if n <= 10:
+        return [f"C{k}" for k in range(n)]
+    import matplotlib
+
+    palette = matplotlib.colormaps["tab20"]
+    return [palette(k % 20) for k in range(n)]
+
+
 def draw_curves(ax, curves: SeedCurves, label: str, color, spread: Spread) -> None:
     """The mean (thick), the band (shaded) and each seed (thin) on ``ax``."""
     n = len(curves.seeds)
@@ -179,14 +191,15 @@ def draw_panel(
     random: float | None = None,
     legend: Legend = "best",
 ) -> None:
-    """One metric on ``ax``: each group of rows in its own colour (``C0``, ``C1``, ...)."""
+    """One metric on ``ax``: each group of rows in its own colour (:func:`group_colors`)."""
     max_seeds = 0
-    for k, (name, rows) in enumerate(groups.items()):
+    colors = group_colors(len(groups))
+    for color, (name, rows) in zip(colors, groups.items()):
         curves = seed_curves(rows, y, x)
         if not curves:
             continue
         aligned = align_seeds(curves)
-        draw_curves(ax, aligned, name, f"C{k % 10}", spread)
+        draw_curves(ax, aligned, name, color, spread)
         max_seeds = max(max_seeds, len(aligned.seeds))
     if not max_seeds:
         raise ValueError(f"no rows have both {x!r} and {y!r}")
