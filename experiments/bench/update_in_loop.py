@@ -31,6 +31,7 @@ import numpy as np
 import envs
 from experiments.bench.soft_values import synthetic_batch, time_in_turn, update_call
 from ignt_jax.training.loop import vmap_seeds
+from ignt_jax.training.memory import compiled_temp_bytes
 
 
 def updates_in_scan(update, length: int):
@@ -49,8 +50,8 @@ def updates_in_scan(update, length: int):
 
 def temp_gb(compiled) -> float | None:
     """The executable's temporary buffers in GB, where the backend reports them."""
-    analysis = compiled.memory_analysis()
-    return None if analysis is None else round(analysis.temp_size_in_bytes / 1e9, 3)
+    temp = compiled_temp_bytes(compiled)
+    return None if temp is None else round(temp / 1e9, 3)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -68,15 +68,20 @@ def estimate(carry_shapes: Any, batch_size: int) -> MemoryEstimate:
     )
 
 
+def compiled_temp_bytes(compiled: Any) -> int | None:
+    """A compiled executable's temporary buffers in bytes (its ``memory_analysis``), or None
+    where the backend reports none."""
+    try:
+        return int(compiled.memory_analysis().temp_size_in_bytes)
+    except (AttributeError, NotImplementedError, TypeError, jax.errors.JaxRuntimeError):
+        return None
+
+
 def with_compiled(est: MemoryEstimate, compiled: Any) -> MemoryEstimate:
     """``est`` with the working set from a compiled chunk's ``memory_analysis`` (its
     temporaries), where the backend reports one."""
-    try:
-        stats = compiled.memory_analysis()
-        temp = int(stats.temp_size_in_bytes)
-    except (AttributeError, NotImplementedError, TypeError, jax.errors.JaxRuntimeError):
-        return est
-    return est._replace(working=temp)
+    temp = compiled_temp_bytes(compiled)
+    return est if temp is None else est._replace(working=temp)
 
 
 def _cgroup_limit() -> int | None:
