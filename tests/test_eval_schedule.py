@@ -23,9 +23,9 @@ def test_due_at_each_crossed_multiple_and_at_the_budget():
     start = jnp.array([0, 9, 10, 15, 38, 95, 97, 100, 108])
     end = jnp.array([9, 10, 19, 35, 41, 99, 103, 105, 121])
     # 0-9 crosses nothing; 9-10 reaches 10; 10-19 stays below 20; 15-35 crosses 20 and 30 (one
-    # test); 38-41 crosses 40; 95-99 crosses nothing; 97-103 reaches the budget; 100-105 and
-    # 108-121 (across 110 and 120) start at or past it: no more tests.
-    expected = [False, True, False, True, True, False, True, False, False]
+    # test); 38-41 crosses 40; 95-99 crosses nothing; 97-103 reaches the budget; past it,
+    # 100-105 crosses no multiple and 108-121 crosses 110 and 120 (a seed that runs on tests on).
+    expected = [False, True, False, True, True, False, True, False, True]
     assert np.asarray(evaluation_due(config, start, end)).tolist() == expected
 
 

@@ -172,12 +172,16 @@ def make_train(
 
 def evaluation_due(config: Config, t_start: Array, t_end: Array) -> Array:
     """Whether a chunk that took a seed from ``t_start`` to ``t_end`` real env steps ends in a
-    greedy test: when it crossed a multiple of ``eval_interval``, or when it took the seed to
-    ``total_steps`` (so that each seed's curve ends with its test at its budget). A seed
-    past its budget tests no more: vmapped seeds whose episodes are shorter run on until the
-    slowest has its budget (FOP on 3s_vs_5z: one seed to 3e5 of 2e5 steps), and a test every
-    chunk for them would cost every seed its episodes (the test runs where any seed is due,
-    :func:`scheduled`).
+    greedy test: when it crossed a multiple of ``eval_interval``, or when it first took the
+    seed to ``total_steps`` (so that each seed's curve ends with its test at its budget).
+
+    A seed past its budget goes on testing at the multiples: vmapped seeds whose episodes are
+    shorter run on until the slowest has its budget (FOP on 3s_vs_5z: one seed to 3e5 of 2e5
+    steps), and a run resumed with a larger budget then has that seed's tests past the old one
+    (the curves' statistics stop each seed at its budget,
+    ``experiments.reproduce.driver.curve_statistics``). The test runs where any seed is due
+    (:func:`scheduled`), so such a seed's tests cost the others a chunk's test episodes now and
+    then, not every chunk.
 
     PyMARL's schedule (``src/run.py`` lines 154 and 183: a test whenever ``t_env`` has moved
     ``test_interval`` past the last test) with tests at the multiples instead of drifting by
@@ -187,7 +191,7 @@ def evaluation_due(config: Config, t_start: Array, t_end: Array) -> Array:
     """
     interval, budget = config.eval_interval, config.total_steps
     crossed = t_end // interval > t_start // interval
-    return (crossed | (t_end >= budget)) & (t_start < budget)
+    return crossed | ((t_end >= budget) & (t_start < budget))
 
 
 def scheduled(due: Array, evaluate_fn: Callable[[], dict[str, Array]]) -> dict[str, Array]:
