@@ -50,6 +50,33 @@ def test_a_chunk_tests_only_where_due_and_training_does_not_depend_on_it():
             np.testing.assert_array_equal(m["eval_return"], n["eval_return"])
 
 
+class UnevenCountdownEnv(CountdownEnv):
+    """Episodes end when agent 0 takes action 0 (or at the limit): their lengths, and so each
+    seed's env steps per chunk, vary with the seed's exploration."""
+
+    def step_env(self, key, state, actions):
+        obs, state, reward, _, info = super().step_env(key, state, actions)
+        return obs, state, reward, (state.time >= self.max_steps) | (actions[0] == 0), info
+
+
+def test_a_seed_past_its_budget_goes_on_testing_at_the_multiples():
+    config = Config(
+        algo="vdn", env="inline", seeds=4, **(SHORT | {"eval_interval": 4, "total_steps": 24})
+    )
+    _, history = train_seeds(config, UnevenCountdownEnv(max_steps=6))
+    steps = np.stack([m["env_steps"] for m in history])  # [chunks, seeds]
+    tested = np.stack([m["evaluated"] for m in history])
+    finite = np.stack([np.isfinite(m["eval_return"]) for m in history])
+    np.testing.assert_array_equal(tested, finite)
+    start = np.vstack([np.zeros((1, config.seeds), int), steps[:-1]])
+    crossed = steps // config.eval_interval > start // config.eval_interval
+    first_at_budget = (steps >= config.total_steps) & (start < config.total_steps)
+    np.testing.assert_array_equal(tested, crossed | first_at_budget)
+    past = start >= config.total_steps
+    assert (past & crossed).any()  # some seed ran on past its budget across a multiple...
+    assert tested[past & crossed].all()  # ...and was tested there
+
+
 def test_the_test_episodes_run_only_when_some_seed_is_due():
     calls = []
 
