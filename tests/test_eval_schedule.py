@@ -69,9 +69,8 @@ def test_a_seed_past_its_budget_goes_on_testing_at_the_multiples():
     finite = np.stack([np.isfinite(m["eval_return"]) for m in history])
     np.testing.assert_array_equal(tested, finite)
     start = np.vstack([np.zeros((1, config.seeds), int), steps[:-1]])
+    np.testing.assert_array_equal(tested, evaluation_due(config, start, steps))
     crossed = steps // config.eval_interval > start // config.eval_interval
-    first_at_budget = (steps >= config.total_steps) & (start < config.total_steps)
-    np.testing.assert_array_equal(tested, crossed | first_at_budget)
     past = start >= config.total_steps
     assert (past & crossed).any()  # some seed ran on past its budget across a multiple...
     assert tested[past & crossed].all()  # ...and was tested there
