@@ -2,10 +2,13 @@
 
     python -m ignt_jax.plot RUN... --out FIG.png [--metric eval_return|eval_win_rate]
                             [--random R|auto] [--title T] [--spread minmax|std]
+                            [--budget STEPS]
 
 RUN is a run directory or its ``metrics.csv`` (as the repository keeps runs' results). One
 colour per run, legend = the run's algorithm; each run's seeds are aligned on env steps
 (interpolated), drawn as their mean, a band and thin lines (:mod:`ignt_jax.io.plotting`).
+``--budget`` ends each seed's curve at its first point at or past that many env steps, as
+the reproduction tables' statistics do, so that a run resumed past a budget can be drawn at it.
 """
 
 from __future__ import annotations
@@ -28,6 +31,16 @@ def parse_random(text: str) -> float | str:
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is neither a number nor 'auto'") from None
+
+
+def parse_budget(text: str) -> float:
+    try:
+        budget = float(text)
+    except ValueError:
+        budget = float("nan")
+    if not budget > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number of env steps")
+    return budget
 
 
 def random_level(run_dirs, metric: str, episodes: int = RANDOM_EPISODES, seed: int = 0) -> float:
@@ -112,6 +125,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="the legend inside the axes at its least crowded spot, or outside them on the "
         "right, where it covers no curve (default: best)",
     )
+    parser.add_argument(
+        "--budget",
+        type=parse_budget,
+        metavar="STEPS",
+        help="end each seed's curve at its first point at or past STEPS env steps (e.g. "
+        "1e5), as the reproduction tables do; default: every point",
+    )
     return parser
 
 
@@ -122,7 +142,14 @@ def main(argv: list[str] | None = None) -> int:
         if random == AUTO:
             random = random_level(args.run_dirs, args.metric)
         out = plot_runs(
-            args.run_dirs, args.out, args.metric, random, args.title, args.spread, args.legend
+            args.run_dirs,
+            args.out,
+            args.metric,
+            random,
+            args.title,
+            args.spread,
+            args.legend,
+            args.budget,
         )
     except (FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)

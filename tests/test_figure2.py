@@ -66,6 +66,12 @@ def test_each_panel_draws_its_groups_runs_from_the_first_directory_that_has_them
     means = {line.get_label(): line.get_xydata() for line in ax.get_lines()}
     assert means["VDN (2 seeds)"][:, 0].max() == 10_000  # first's run, not second's
     assert means["VDN+IGNT (2 seeds)"][-1].tolist() == [20_000, 0.3]
+    cut = figure2.draw_figure2("eval_win_rate", [second], {}, budget=1e4)
+    ends = {
+        line.get_label(): line.get_xydata()[-1].tolist()
+        for line in panel(cut, "MMM2", "vdn").get_lines()
+    }
+    assert ends["VDN (2 seeds)"] == [10_000, 0.9]  # second's run, cut at its test at 1e4
     # a group with no run on a map says so and draws no axes
     empty = panel(fig, "1c3s5z", "qtran")
     assert not empty.axison and [t.get_text() for t in empty.texts] == ["not run"]

@@ -9,6 +9,7 @@ from PIL import Image
 from ignt_jax.io.metrics import MetricsWriter, read_csv_rows
 from ignt_jax.io.plotting import (
     align_seeds,
+    cut_at_budget,
     draw_panel,
     plot_learning_curve,
     plot_runs,
@@ -67,6 +68,44 @@ def test_seed_curves_sort_skip_blanks_and_keep_the_last_duplicate():
     assert list(curves) == ["0"]
     np.testing.assert_array_equal(curves["0"][0], [10.0, 20.0])
     np.testing.assert_array_equal(curves["0"][1], [1.0, 5.0])
+
+
+def test_a_budget_ends_each_seed_at_its_first_point_at_or_past_it():
+    xs, ys = np.array([0.0, 90.0, 104.0, 150.0]), np.array([0.0, 1.0, 2.0, 3.0])
+    for budget, end in ((100, 3), (104, 3), (90, 2), (1e6, 4), (1, 2)):
+        cut_xs, cut_ys = cut_at_budget(xs, ys, budget)
+        np.testing.assert_array_equal(cut_xs, xs[:end])
+        np.testing.assert_array_equal(cut_ys, ys[:end])
+    for bad in (0, -5.0, float("nan")):
+        with pytest.raises(ValueError, match="positive number of env steps"):
+            cut_at_budget(xs, ys, bad)
+
+
+def test_cli_budget_draws_every_seed_to_its_test_at_the_budget(tmp_path, capsys):
+    """Seed 0 is tested at 0, 1000, 2000, ... steps and seed 1 at 0, 1300, 2600, ...: at a
+    budget of 2500 seed 0 ends at 3000 and seed 1 at 2600, so the mean ends at 2600, where
+    without the budget it goes on to 5000."""
+    from matplotlib.figure import Figure
+
+    run = smac_like_run(tmp_path / "a")
+    curves = seed_curves(read_csv_rows(run / "metrics.csv"), "eval_return", budget=2500)
+    assert {s: xs.tolist() for s, (xs, _) in curves.items()} == {
+        "0": [0, 1000, 2000, 3000],
+        "1": [0, 1300, 2600],
+    }
+    ends = {}
+    for budget in (None, 2500):
+        ax = Figure().add_subplot()
+        draw_panel(ax, {"qmix": read_csv_rows(run / "metrics.csv")}, "eval_return", budget=budget)
+        ends[budget] = np.asarray(ax.lines[0].get_xdata()).max()
+    assert ends == {None: 5000, 2500: 2600}
+    out = tmp_path / "cut.png"
+    assert main([str(run), "--out", str(out), "--budget", "2.5e3"]) == 0
+    assert Image.open(out).size[0] > 0
+    for bad in ("0", "-1e5", "many"):
+        with pytest.raises(SystemExit):
+            main([str(run), "--out", str(out), f"--budget={bad}"])
+        assert "is not a positive number of env steps" in capsys.readouterr().err
 
 
 def test_seeds_at_different_steps_give_one_straight_mean_not_a_zigzag(tmp_path):

@@ -34,6 +34,7 @@ import numpy as np
 
 from experiments.paths import BENCH_RESULTS, MPE_RATES, RESULTS, ROOT
 from ignt_jax.config import ACTOR_ESTIMATORS, CHOICES, PRESETS, default_preset, preset
+from ignt_jax.io.plotting import seed_curves
 from ignt_jax.train import run
 
 CONFIGS = ROOT / "experiments" / "configs"
@@ -220,22 +221,14 @@ def curve_statistics(
     the env steps every seed has reached.
 
     With ``budget``, each seed's curve ends at its first evaluation at or past ``budget`` env
-    steps: vmapped seeds whose episodes are shorter take more steps per chunk, and run on
-    (up to 3x the budget) until the slowest seed has its budget; their later evaluations
-    would compare seeds trained for different numbers of steps."""
+    steps (``ignt_jax.io.plotting.cut_at_budget``, the cut ``python -m ignt_jax.plot
+    --budget`` draws): vmapped seeds whose episodes are shorter take more steps per chunk,
+    and run on (up to 3x the budget) until the slowest seed has its budget; their later
+    evaluations would compare seeds trained for different numbers of steps."""
     finals, areas, reached = [], [], []
-    for seed in sorted({r["seed"] for r in rows}, key=int):
-        points = sorted(
-            (int(r["env_steps"]), float(r[column]))
-            for r in rows
-            if r["seed"] == seed and r.get(column)
-        )
-        if budget is not None:
-            past = [i for i, (steps, _) in enumerate(points) if steps >= budget]
-            points = points[: past[0] + 1] if past else points
-        if not points:
-            continue
-        steps, values = np.array(points, dtype=float).T
+    curves = seed_curves(rows, column, budget=budget)
+    for seed in sorted(curves, key=int):
+        steps, values = curves[seed]
         span = steps[-1] - steps[0]
         area = np.sum(np.diff(steps) * (values[1:] + values[:-1]) / 2)
         finals.append(values[-1])

@@ -30,6 +30,7 @@ from ignt_jax.io.plotting import (
     new_figure,
     save_figure,
 )
+from ignt_jax.plot import parse_budget
 
 MAPS = ("1c3s5z", "3s_vs_5z", "MMM2")  # the paper's rows: easy, hard, super hard
 GROUPS = ("vdn", "qmix", "qtran", "fop")  # the paper's columns
@@ -74,10 +75,18 @@ def random_levels(metric: str) -> dict[str, float]:
     return {m: env_random_level(envs.make(f"smac:{m}"), metric) for m in MAPS}
 
 
-def draw_figure2(metric: str, dirs, runs: dict, spread: str = "std", random: dict | None = None):
+def draw_figure2(
+    metric: str,
+    dirs,
+    runs: dict,
+    spread: str = "std",
+    random: dict | None = None,
+    budget: float | None = None,
+):
     """The grid as a matplotlib figure: panel ``r * len(GROUPS) + c`` is map ``MAPS[r]`` and
     group ``GROUPS[c]``; ``runs``: ``{(map, algo): csv}`` read before ``dirs``; ``random``: a
-    level per map, drawn as a dashed line."""
+    level per map, drawn as a dashed line; ``budget``: each seed's curve ends at its first
+    point at or past it."""
     for path in runs.values():
         if not path.is_file():
             raise FileNotFoundError(f"--run: no file {path}")
@@ -96,7 +105,14 @@ def draw_figure2(metric: str, dirs, runs: dict, spread: str = "std", random: dic
                 ax.text(0.5, 0.5, "not run", ha="center", va="center", transform=ax.transAxes)
                 ax.set_axis_off()
                 continue
-            draw_panel(ax, curves, metric, spread=spread, random=random and random[task])
+            draw_panel(
+                ax,
+                curves,
+                metric,
+                spread=spread,
+                random=random and random[task],
+                budget=budget,
+            )
     fig.suptitle(f"SMAC, {AXIS_LABELS.get(metric, metric)} (the layout of the paper's Fig. 2)")
     return fig
 
@@ -131,9 +147,15 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="draw each map's uniformly random policy's level (256 episodes per map)",
     )
+    parser.add_argument(
+        "--budget",
+        type=parse_budget,
+        metavar="STEPS",
+        help="end each seed's curve at its first point at or past STEPS env steps",
+    )
     args = parser.parse_args(argv)
     random = random_levels(args.metric) if args.random else None
-    fig = draw_figure2(args.metric, args.results, dict(args.run), args.spread, random)
+    fig = draw_figure2(args.metric, args.results, dict(args.run), args.spread, random, args.budget)
     print(save_figure(fig, args.out))
     return 0
 

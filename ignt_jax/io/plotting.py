@@ -73,20 +73,45 @@ class SeedCurves:
 
 
 def seed_curves(
-    rows: Sequence[Mapping[str, Any]], y: str, x: str = "env_steps", seed_col: str = "seed"
+    rows: Sequence[Mapping[str, Any]],
+    y: str,
+    x: str = "env_steps",
+    seed_col: str = "seed",
+    budget: float | None = None,
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """``{seed: (x [n], y [n])}`` sorted by ``x``. Rows missing ``x`` or ``y`` are skipped; a
-    seed's repeated ``x`` keeps its last row (a run written twice into one directory)."""
+    seed's repeated ``x`` keeps its last row (a run written twice into one directory).
+
+    With ``budget``, each seed's curve ends at its first point at or past ``budget``
+    (:func:`cut_at_budget`)."""
     points: dict[str, dict[float, float]] = {}
     for r in rows:
         xv, yv = r.get(x), r.get(y)
         if xv in (None, "") or yv in (None, ""):
             continue
         points.setdefault(str(r.get(seed_col, "")), {})[float(xv)] = float(yv)
-    return {
+    curves = {
         seed: (np.array(sorted(p)), np.array([p[k] for k in sorted(p)]))
         for seed, p in points.items()
     }
+    if budget is None:
+        return curves
+    return {seed: cut_at_budget(xs, ys, budget) for seed, (xs, ys) in curves.items()}
+
+
+def cut_at_budget(xs: np.ndarray, ys: np.ndarray, budget: float) -> tuple[np.ndarray, np.ndarray]:
+    """A curve (``xs`` sorted) up to and including its first point at or past ``budget``;
+    the whole curve if it never gets there.
+
+    Vmapped seeds whose episodes are shorter take more env steps per chunk and go on training
+    until the slowest seed has its budget, so their later points compare seeds trained for
+    different numbers of steps; a seed's test at its budget is the first one at or past it
+    (``ignt_jax.training.loop.evaluation_due``)."""
+    if not budget > 0:
+        raise ValueError(f"budget must be a positive number of env steps, got {budget!r}")
+    past = np.flatnonzero(xs >= budget)
+    end = past[0] + 1 if past.size else xs.size
+    return xs[:end], ys[:end]
 
 
 def align_seeds(curves: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> SeedCurves:
@@ -190,12 +215,14 @@ def draw_panel(
     spread: Spread = "minmax",
     random: float | None = None,
     legend: Legend = "best",
+    budget: float | None = None,
 ) -> None:
-    """One metric on ``ax``: each group of rows in its own colour (:func:`group_colors`)."""
+    """One metric on ``ax``: each group of rows in its own colour (:func:`group_colors`),
+    each seed's curve cut at ``budget`` when given (:func:`cut_at_budget`)."""
     max_seeds = 0
     colors = group_colors(len(groups))
     for color, (name, rows) in zip(colors, groups.items()):
-        curves = seed_curves(rows, y, x)
+        curves = seed_curves(rows, y, x, budget=budget)
         if not curves:
             continue
         aligned = align_seeds(curves)
@@ -215,17 +242,18 @@ def plot_groups(
     spread: Spread = "minmax",
     random: float | None = None,
     legend: Legend = "best",
+    budget: float | None = None,
 ) -> Path:
     """One panel per metric in ``metrics``, one colour per group of rows (legend = the group's
-    name, placed by ``legend``); ``random`` draws a reference line on the first panel. Writes
-    ``out_png``."""
+    name, placed by ``legend``); ``random`` draws a reference line on the first panel;
+    ``budget`` cuts each seed's curve at its first point at or past it. Writes ``out_png``."""
     if spread not in SPREADS:
         raise ValueError(f"spread must be one of {list(SPREADS)}, got {spread!r}")
     if legend not in LEGEND_PLACES:
         raise ValueError(f"legend must be one of {list(LEGEND_PLACES)}, got {legend!r}")
     fig, axes = new_figure(len(metrics), legend_outside=legend == "outside")
     for panel, (ax, y) in enumerate(zip(axes, metrics)):
-        draw_panel(ax, groups, y, x, spread, random if panel == 0 else None, legend)
+        draw_panel(ax, groups, y, x, spread, random if panel == 0 else None, legend, budget)
     if title:
         fig.suptitle(title)
     return save_figure(fig, out_png)
@@ -327,13 +355,22 @@ def plot_runs(
     title: str | None = None,
     spread: Spread = "minmax",
     legend: Legend = "best",
+    budget: float | None = None,
 ) -> Path:
     """Several runs in one figure, one colour per run, legend = algorithm (the paper's
-    Figs. 2-3), placed by ``legend``; ``title`` defaults to the runs' env names."""
+    Figs. 2-3), placed by ``legend``; ``title`` defaults to the runs' env names; ``budget``
+    ends each seed's curve at its first point at or past that many env steps."""
     groups = run_groups(run_dirs, metric)
     if title is None:
         env_names = sorted({e for e in map(run_env, map(Path, run_dirs)) if e})
         title = ", ".join(env_names) or None
     return plot_groups(
-        groups, out_png, [metric], title=title, spread=spread, random=random, legend=legend
+        groups,
+        out_png,
+        [metric],
+        title=title,
+        spread=spread,
+        random=random,
+        legend=legend,
+        budget=budget,
     )
