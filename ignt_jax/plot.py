@@ -2,7 +2,7 @@
 
     python -m ignt_jax.plot RUN... --out FIG.png [--metric eval_return|eval_win_rate]
                             [--random R|auto] [--title T] [--spread minmax|std]
-                            [--budget STEPS]
+                            [--legend best|outside] [--budget STEPS]
 
 RUN is a run directory or its ``metrics.csv`` (as the repository keeps runs' results). One
 colour per run, legend = the run's algorithm; each run's seeds are aligned on env steps
