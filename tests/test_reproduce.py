@@ -240,6 +240,28 @@ def test_each_seeds_curve_ends_at_its_budget():
     assert driver.curve_statistics(rows, "eval_win_rate")["final_per_seed"] == [0.4, 1.0]
 
 
+def test_the_tasks_figure_ends_each_seeds_curve_at_the_budget(tmp_path, monkeypatch):
+    """Runs that go on past the budget (6 chunks of 25 steps for a budget of 100) are drawn
+    to their tests at 100 steps, as the tables cut them; the figure is the saved one."""
+    from ignt_jax.io import plotting
+
+    def past_the_budget(config, run_dir, resume=False, quiet=False, preset=None):
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_metrics(run_dir / "metrics.csv", config.algo, range(1, 7), 25)
+        return run_dir
+
+    saved = []
+    monkeypatch.setattr(driver, "run", past_the_budget)
+    monkeypatch.setattr(plotting, "save_figure", lambda fig, out: saved.append(fig) or out)
+    main(tmp_path)
+    (figure,) = saved
+    lines = figure.axes[0].lines
+    assert len(lines) >= 2  # a mean line per algorithm at least
+    assert max(np.max(line.get_xdata()) for line in lines) == 100
+    res = tmp_path / "res" / "cooperative_navigation"
+    assert max(int(r["env_steps"]) for r in driver.read_rows(res / "all_metrics.csv")) == 150
+
+
 def test_table_prints_the_results_so_far_without_running(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(driver, "run", lambda *a, **k: pytest.fail("--table must not train"))
     res = tmp_path / "res" / "cooperative_navigation"

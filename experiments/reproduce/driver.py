@@ -10,7 +10,7 @@ training run per (task, algorithm), each with ``config.seeds`` vmapped seeds
 * copies each run's ``metrics.csv`` into the results directory while it trains (every
   ``MIRROR_INTERVAL_S`` seconds and at its end: metrics only, no checkpoints), then merges a
   task's runs into ``all_metrics.csv`` and plots ``learning_curves.png``, one line per
-  algorithm (mean and band over seeds);
+  algorithm (mean and band over seeds, each seed's curve ending at the budget);
 * prints a JSON summary of each run's final evaluation (mean, min, max over seeds);
 * with ``--estimate``, runs nothing and prints the hours the selected runs would take on the
   machine that measured the throughput tables (``experiments/bench/results/hours.json``,
@@ -300,7 +300,10 @@ def merge_task(task: Task, algos: list[str], results: Path) -> Path | None:
     return merged
 
 
-def plot_task(task: Task, merged: Path) -> None:
+def plot_task(task: Task, merged: Path, budget: int) -> None:
+    """``learning_curves.png`` beside ``merged``: one line per algorithm, each seed's curve
+    ending at its first evaluation at or past ``budget``, as the tables cut it
+    (:func:`curve_statistics`)."""
     from ignt_jax.io.plotting import plot_learning_curve
 
     plot_learning_curve(
@@ -309,6 +312,7 @@ def plot_task(task: Task, merged: Path) -> None:
         y=metric_for(task.env),
         title=task.name,
         group="algo",
+        budget=budget,
     )
 
 
@@ -502,6 +506,7 @@ def main(experiment: str, description: str, argv: list[str] | None = None) -> in
         # one algorithm at a time still gets one figure.
         merged = merge_task(task, list(dict.fromkeys([*exp.algos, *summary[name]])), results)
         if merged is not None:
-            plot_task(task, merged)
+            budget = max(spec.config.total_steps for spec in runs if spec.task.name == name)
+            plot_task(task, merged, budget)
     print(json.dumps(summary, indent=2))
     return 0

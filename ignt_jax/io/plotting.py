@@ -280,11 +280,13 @@ def plot_learning_curve(
     spread: Spread = "minmax",
     random: float | None = None,
     win_rate: bool | None = None,
+    budget: float | None = None,
 ) -> Path:
     """Plot ``y`` against ``x`` from one ``metrics.csv``: seeds aligned on ``x``, their mean,
     band (``spread``) and thin lines; one colour per value of the ``group`` column when
     given. ``win_rate`` (default: whenever the CSV has ``eval_win_rate`` values and ``y`` is
-    not it) adds a win-rate panel. Writes ``out_png`` (parents created), returns its path."""
+    not it) adds a win-rate panel; ``budget`` ends each seed's curve at its first point at or
+    past it (:func:`cut_at_budget`). Writes ``out_png`` (parents created), returns its path."""
     if spread not in _SPREAD_LABEL:
         raise ValueError(f"spread must be one of {sorted(_SPREAD_LABEL)}, got {spread!r}")
     rows = read_csv_rows(metrics_csv)
@@ -299,7 +301,9 @@ def plot_learning_curve(
     if win_rate is None:
         win_rate = y != WIN_RATE and has_values(rows, WIN_RATE)
     metrics = [y, WIN_RATE] if win_rate else [y]
-    return plot_groups(dict(sorted(groups.items())), out_png, metrics, x, title, spread, random)
+    return plot_groups(
+        dict(sorted(groups.items())), out_png, metrics, x, title, spread, random, budget=budget
+    )
 
 
 def run_label(run_dir: Path, rows: Sequence[Mapping[str, Any]]) -> str:
